@@ -1,0 +1,188 @@
+"""The typed config tree of the estimator: frozen dataclasses with units, loaded from YAML and
+written back resolved with every run (DESIGN.md section 9).
+
+``to_dict`` / ``from_dict`` work for any tree of frozen dataclasses (the simulator's config uses
+them too). Unknown keys and wrongly typed values are a :class:`ConfigError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from .errors import ConfigError
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """IMU noise as the filter models it (Kalibr names; DESIGN.md 3.1). Defaults: Xsens MTi-300
+    datasheet (MTi 100-series): gyro 0.01 deg/s/sqrt(Hz), in-run bias 10 deg/h; accelerometer
+    60 ug/sqrt(Hz), in-run bias 15 ug. Random walks chosen so the bias wanders by about the in-run
+    stability over ~100 s (sigma_b = stability / sqrt(100 s))."""
+
+    accelerometer_noise_density: float = 60e-6 * 9.80665  # [m/s^2/sqrt(Hz)]
+    accelerometer_random_walk: float = 15e-6 * 9.80665 / 10.0  # [m/s^3/sqrt(Hz)]
+    gyroscope_noise_density: float = math.radians(0.01)  # [rad/s/sqrt(Hz)]
+    gyroscope_random_walk: float = math.radians(10.0 / 3600.0) / 10.0  # [rad/s^2/sqrt(Hz)]
+    rate_hz: float = 200.0  # nominal sample rate [Hz]
+    max_gap_periods: float = 4.0  # a step longer than this many periods marks imu_gap
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    """Static detection and alignment (DESIGN.md section 5)."""
+
+    window_s: float = 1.0  # sliding window length [s]
+    min_static_s: float = 2.0  # shortest static run accepted [s]
+    acc_std_factor: float = 5.0  # static if std(|f|) < factor * sigma_a * sqrt(rate) [-]
+    gyro_mean_factor: float = 5.0  # static if mean(|w|) < factor * sigma_g * sqrt(rate) * sqrt(3) [-]
+    acc_norm_tol_m_s2: float = 0.3  # static if ||f| - g| below this [m/s^2]
+    gyro_mean_floor_rad_s: float = math.radians(0.5)  # lower bound on the gyro threshold [rad/s]
+    acc_std_floor_m_s2: float = 0.02  # lower bound on the accelerometer threshold [m/s^2]
+    mag_heading_sigma_rad: float = math.radians(1.0)  # magnetometer heading noise [rad]
+    initial_ba_sigma_m_s2: float = 0.003  # prior on the accelerometer bias [m/s^2]
+    initial_bg_sigma_rad_s: float = math.radians(0.05)  # prior on the gyro bias [rad/s]
+    use_magnetometer: bool = True
+
+
+@dataclass(frozen=True)
+class ScaleConfig:
+    """Monocular scale by weighted least squares (DESIGN.md section 6)."""
+
+    pair_dt_s: float = 0.5  # interval of one height-change pair [s]
+    min_dh_m: float = 0.15  # smallest |range height change| used [m]
+    gamma: float = 0.98  # recency weight w_i = gamma^(n-i) [-]
+    min_pairs: int = 8  # pairs needed before vision is fused [-]
+    max_rel_sigma: float = 0.02  # accepted when sigma/lambda below this [-]
+    outlier_sigma: float = 4.0  # a pair further than this many residual sigmas is dropped [-]
+    min_climb_rate_m_s: float = 0.15  # vertical speed that makes a pair interval "vertical motion" [m/s]
+    max_tilt_rad: float = math.radians(20.0)  # range readings beyond this tilt are not used [rad]
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    """Visual pose measurement (DESIGN.md 3.4). sigma_p is in metres after scaling."""
+
+    sigma_p_m: float = 0.5  # position noise of a scaled VO pose [m]
+    sigma_theta_rad: float = math.radians(3.0)  # attitude noise of a VO pose [rad]
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """ESKF settings (DESIGN.md section 3)."""
+
+    gravity_m_s2: float = 9.81
+    gate_probability: float = 0.999  # chi-square gate of every update [-]
+    initial_p_sigma_m: float = 0.01
+    initial_v_sigma_m_s: float = 0.01
+    cov_fold_steps: int = 1  # IMU steps folded into one covariance step (DESIGN 3.2)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole estimator config."""
+
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    align: AlignConfig = field(default_factory=AlignConfig)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+
+# ---------------------------------------------------------------- generic (de)serialisation
+
+
+def to_dict(obj: Any) -> Any:
+    """A plain, YAML-safe tree (dicts, lists, floats) of a dataclass tree."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    return obj
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
+        return from_dict(tp, value, where)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, where)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0] if errors else f"{where}: bad value {value!r}")
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        args = typing.get_args(tp)
+        inner = args[0] if args else Any
+        return tuple(_coerce(v, inner, f"{where}[{i}]") for i, v in enumerate(value))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
+    """Build a dataclass tree from a mapping; missing keys keep their defaults."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(names)}")
+    kwargs = {k: _coerce(v, hints[k], f"{where}.{k}") for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def load_yaml(cls: type[T], path: str | Path) -> T:
+    """Read a YAML file into the dataclass tree ``cls``."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return from_dict(cls, data, str(path))
+
+
+def dump_yaml(obj: Any) -> str:
+    """The resolved config as YAML text."""
+    return yaml.safe_dump(to_dict(obj), sort_keys=False)
