@@ -1,0 +1,304 @@
+"""15-state error-state EKF (DESIGN.md section 3; the paper's (P21)-(P33)).
+
+The filter is the one place with state: the nominal state ``x`` and the covariance ``P`` change
+only in :meth:`Eskf.predict` / :meth:`Eskf.predict_batch` and the one :meth:`Eskf.update`.
+Error-state order ``[dp, dtheta, dv, dba, dbg]``, addressed by :class:`Idx`; the attitude error is
+local: ``R_WB = R_hat_WB Exp(dtheta)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from scipy.stats import chi2
+
+from . import eskf_kernel
+from .config import ImuConfig
+from .errors import FilterError, InputError
+from .geometry import quat_exp, quat_mul, quat_to_rot, skew
+from .ins import Increments, InsState, ins_step
+
+
+class Idx:
+    """Slices of the 15-dim error state."""
+
+    p = slice(0, 3)
+    theta = slice(3, 6)
+    v = slice(6, 9)
+    ba = slice(9, 12)
+    bg = slice(12, 15)
+    N = 15
+
+
+@dataclass(frozen=True)
+class NominalState:
+    """``p_WB`` [m], ``q_WB`` [w,x,y,z], ``v_WB`` [m/s], ``b_a`` [m/s^2], ``b_g`` [rad/s]."""
+
+    p_WB: np.ndarray
+    q_WB: np.ndarray
+    v_WB: np.ndarray
+    b_a: np.ndarray
+    b_g: np.ndarray
+
+    def as_vector(self) -> np.ndarray:
+        return np.concatenate([self.p_WB, self.q_WB, self.v_WB, self.b_a, self.b_g])
+
+    @staticmethod
+    def from_vector(x: np.ndarray) -> "NominalState":
+        x = np.array(x, dtype=float)
+        return NominalState(x[0:3], x[3:7], x[7:10], x[10:13], x[13:16])
+
+
+@dataclass(frozen=True)
+class Innovation:
+    """One update's record, read by the report and the consistency checks."""
+
+    kind: str
+    t_s: float
+    r: np.ndarray
+    S: np.ndarray
+    nis: float
+    accepted: bool
+
+    @property
+    def dof(self) -> int:
+        return len(self.r)
+
+
+# ---------------------------------------------------------------- pure model functions
+
+
+def error_jacobians(q_WB: np.ndarray, omega_hat: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous ``F`` (15x15) and ``G`` (15x12) of DESIGN.md 3.1 (P23, P24).
+
+    Noise order ``n = [n_a, n_ba, n_g, n_bg]``.
+    """
+    r = quat_to_rot(q_WB)
+    f = np.zeros((15, 15))
+    f[Idx.p, Idx.v] = np.eye(3)
+    f[Idx.theta, Idx.theta] = -skew(omega_hat)
+    f[Idx.theta, Idx.bg] = -np.eye(3)
+    f[Idx.v, Idx.theta] = -r @ skew(f_hat)
+    f[Idx.v, Idx.ba] = -r
+    g = np.zeros((15, 12))
+    g[Idx.v, 0:3] = -r
+    g[Idx.ba, 3:6] = np.eye(3)
+    g[Idx.theta, 6:9] = -np.eye(3)
+    g[Idx.bg, 9:12] = np.eye(3)
+    return f, g
+
+
+def noise_psd(imu: ImuConfig) -> np.ndarray:
+    """``Q_c = diag(sigma_a^2 I, sigma_ba^2 I, sigma_g^2 I, sigma_bg^2 I)`` (12x12; DESIGN.md 3.1)."""
+    d = [imu.accelerometer_noise_density, imu.accelerometer_random_walk, imu.gyroscope_noise_density, imu.gyroscope_random_walk]
+    return np.diag(np.repeat(np.square(d), 3))
+
+
+def discretize(f: np.ndarray, g: np.ndarray, qc: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``Phi = I + F dt + F^2 dt^2 / 2`` (P25) and trapezoidal ``Q_d`` (P26)."""
+    fdt = f * dt_s
+    phi = np.eye(15) + fdt + 0.5 * (fdt @ fdt)
+    gqg = g @ qc @ g.T
+    qd = 0.5 * (phi @ gqg @ phi.T + gqg) * dt_s
+    return phi, qd
+
+
+def covariance_step(p: np.ndarray, phi: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """``P <- Phi P Phi^T + Q_d``, symmetrized (P27)."""
+    out = phi @ p @ phi.T + qd
+    return 0.5 * (out + out.T)
+
+
+def inject(x: NominalState, dx: np.ndarray) -> NominalState:
+    """Add an error estimate to the nominal state (DESIGN.md 3.3 step 4)."""
+    q = quat_mul(x.q_WB, quat_exp(dx[Idx.theta]))
+    return NominalState(
+        x.p_WB + dx[Idx.p],
+        q / np.linalg.norm(q),
+        x.v_WB + dx[Idx.v],
+        x.b_a + dx[Idx.ba],
+        x.b_g + dx[Idx.bg],
+    )
+
+
+def reset_jacobian(dtheta: np.ndarray) -> np.ndarray:
+    """``J = blkdiag(I, I - [dtheta x]/2, I, I, I)`` (DESIGN.md 3.3 step 5; the paper omits it)."""
+    j = np.eye(15)
+    j[Idx.theta, Idx.theta] = np.eye(3) - 0.5 * skew(dtheta)
+    return j
+
+
+def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if a.shape != (3,):
+        raise InputError(f"imu.{name}: expected 3 values, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InputError(f"imu.{name}: non-finite value {a.tolist()}")
+    return a
+
+
+# ---------------------------------------------------------------- the filter
+
+
+@dataclass
+class UpdateCounts:
+    accepted: int = 0
+    gated: int = 0
+
+
+@dataclass
+class Eskf:
+    """The error-state EKF. Construct with an initial nominal state, covariance and the first IMU sample."""
+
+    x: NominalState
+    P: np.ndarray
+    t_s: float
+    gyro_rad_s: np.ndarray
+    acc_m_s2: np.ndarray
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    gravity_m_s2: float = 9.81
+    gate_probability: float = 0.999
+    prev: Increments = field(default_factory=Increments.zero)
+    counts: dict[str, UpdateCounts] = field(default_factory=dict)
+    innovations: list[Innovation] = field(default_factory=list)
+    imu_gaps: int = 0
+
+    def __post_init__(self) -> None:
+        check_unit_quaternion(self.x.q_WB, "state.q_WB")
+        self.P = np.array(self.P, dtype=float)
+        if self.P.shape != (15, 15) or not np.isfinite(self.P).all():
+            raise FilterError("state.P: expected a finite 15x15 covariance")
+        self.gyro_rad_s = _check_sample("gyro_rad_s", self.gyro_rad_s)
+        self.acc_m_s2 = _check_sample("acc_m_s2", self.acc_m_s2)
+        self._g_W = np.array([0.0, 0.0, -self.gravity_m_s2])
+        self._gqg_diag = np.zeros(15)
+        self._gqg_diag[Idx.theta] = self.imu.gyroscope_noise_density**2
+        self._gqg_diag[Idx.v] = self.imu.accelerometer_noise_density**2
+        self._gqg_diag[Idx.ba] = self.imu.accelerometer_random_walk**2
+        self._gqg_diag[Idx.bg] = self.imu.gyroscope_random_walk**2
+        self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
+        self._gate_cache: dict[int, float] = {}
+
+    # ------------------------------------------------------------ prediction
+
+    def predict(self, t_s: float, gyro_rad_s: np.ndarray, acc_m_s2: np.ndarray) -> None:
+        """One IMU step to the sample at ``t_s`` (the reference path; DESIGN.md 3.2 and 4)."""
+        gyro = _check_sample("gyro_rad_s", gyro_rad_s)
+        acc = _check_sample("acc_m_s2", acc_m_s2)
+        dt = float(t_s) - self.t_s
+        if not dt > 0.0:
+            raise InputError(f"imu: time step must be positive at t={t_s!r} s (dt={dt!r} s)")
+        if dt > self._max_gap_s:
+            self.imu_gaps += 1
+        x = self.x
+        w0, w1 = self.gyro_rad_s - x.b_g, gyro - x.b_g
+        f0, f1 = self.acc_m_s2 - x.b_a, acc - x.b_a
+        ins, prev = ins_step(InsState(x.p_WB, x.q_WB, x.v_WB), self.prev, w0, f0, w1, f1, dt, self._g_W)
+        f_mat, g_mat = error_jacobians(x.q_WB, 0.5 * (w0 + w1), 0.5 * (f0 + f1))
+        phi, qd = discretize(f_mat, g_mat, noise_psd(self.imu), dt)
+        self.P = covariance_step(self.P, phi, qd)
+        self.x = NominalState(ins.p_WB, ins.q_WB, ins.v_WB, x.b_a, x.b_g)
+        self.prev = prev
+        self.t_s, self.gyro_rad_s, self.acc_m_s2 = float(t_s), gyro, acc
+
+    def predict_batch(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, acc_m_s2: np.ndarray) -> dict[str, np.ndarray]:
+        """Predict through a sequence of samples with the compiled kernel; same result as repeated
+        :meth:`predict` (tests: 1e-12). Returns per-sample ``p, q, v, P_diag``.
+
+        Inputs must be validated (finite, increasing after ``self.t_s``) by the caller's stream;
+        this is checked here too, before anything changes.
+        """
+        t_s = np.ascontiguousarray(t_s, dtype=float)
+        gyro = np.ascontiguousarray(gyro_rad_s, dtype=float)
+        acc = np.ascontiguousarray(acc_m_s2, dtype=float)
+        if len(t_s) == 0:
+            return {"p": np.empty((0, 3)), "q": np.empty((0, 4)), "v": np.empty((0, 3)), "P_diag": np.empty((0, 15))}
+        if not (np.isfinite(gyro).all() and np.isfinite(acc).all() and np.isfinite(t_s).all()):
+            raise InputError("imu: non-finite sample in batch")
+        dts = np.diff(np.concatenate([[self.t_s], t_s]))
+        if (dts <= 0).any():
+            k = int(np.argmax(dts <= 0))
+            raise InputError(f"imu: time step must be positive at t={t_s[k]!r} s")
+        out = eskf_kernel.propagate(
+            self.x.as_vector(), self.P, self.prev.dtheta, self.prev.dv, self.t_s, self.gyro_rad_s, self.acc_m_s2,
+            t_s, gyro, acc, self._g_W, self._gqg_diag,
+        )
+        xv, self.P, dth, dv, p_out, q_out, v_out, pd_out = out
+        self.x = NominalState.from_vector(xv)
+        self.prev = Increments(dth, dv)
+        self.imu_gaps += int((dts > self._max_gap_s).sum())
+        self.t_s, self.gyro_rad_s, self.acc_m_s2 = float(t_s[-1]), gyro[-1].copy(), acc[-1].copy()
+        return {"p": p_out, "q": q_out, "v": v_out, "P_diag": pd_out}
+
+    def predict_to(self, t_s: float, next_t_s: float, next_gyro: np.ndarray, next_acc: np.ndarray) -> None:
+        """Propagate to ``t_s`` inside the current IMU interval, the sample interpolated linearly
+        between the last one and the next (DESIGN.md section 8)."""
+        if t_s <= self.t_s:
+            return
+        a = (t_s - self.t_s) / (next_t_s - self.t_s)
+        self.predict(t_s, (1 - a) * self.gyro_rad_s + a * np.asarray(next_gyro), (1 - a) * self.acc_m_s2 + a * np.asarray(next_acc))
+
+    # ------------------------------------------------------------ the one update
+
+    def gate(self, dof: int) -> float:
+        if dof not in self._gate_cache:
+            self._gate_cache[dof] = float(chi2.ppf(self.gate_probability, dof))
+        return self._gate_cache[dof]
+
+    def update(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str, gate: bool = True) -> Innovation:
+        """Gate, Joseph-form update, inject, reset (DESIGN.md 3.3; P31-P33).
+
+        Refuses non-finite inputs or a non-positive-definite ``S`` with :class:`FilterError`
+        before anything in the state changes.
+        """
+        r = np.atleast_1d(np.asarray(r, dtype=float))
+        H = np.atleast_2d(np.asarray(H, dtype=float))
+        R = np.atleast_2d(np.asarray(R, dtype=float))
+        m = len(r)
+        if H.shape != (m, 15) or R.shape != (m, m):
+            raise FilterError(f"{kind}: shapes r {r.shape}, H {H.shape}, R {R.shape} do not fit")
+        for name, a in (("r", r), ("H", H), ("R", R)):
+            if not np.isfinite(a).all():
+                raise FilterError(f"{kind}: non-finite {name}")
+        ph = self.P @ H.T
+        S = H @ ph + R
+        S = 0.5 * (S + S.T)
+        try:
+            cho = scipy.linalg.cho_factor(S, lower=True)
+        except np.linalg.LinAlgError:
+            raise FilterError(f"{kind}: innovation covariance S is not positive definite") from None
+        nis = float(r @ scipy.linalg.cho_solve(cho, r))
+        counts = self.counts.setdefault(kind, UpdateCounts())
+        if gate and nis > self.gate(m):
+            counts.gated += 1
+            rec = Innovation(kind, self.t_s, r, S, nis, False)
+            self.innovations.append(rec)
+            return rec
+        K = scipy.linalg.cho_solve(cho, ph.T).T
+        dx = K @ r
+        ikh = np.eye(15) - K @ H
+        P = ikh @ self.P @ ikh.T + K @ R @ K.T
+        J = reset_jacobian(dx[Idx.theta])
+        P = J @ P @ J.T
+        P = 0.5 * (P + P.T)
+        if not np.isfinite(P).all() or (np.diag(P) <= 0).any():
+            raise FilterError(f"{kind}: update produced an invalid covariance")
+        self.x = inject(self.x, dx)
+        self.P = P
+        counts.accepted += 1
+        rec = Innovation(kind, self.t_s, r, S, nis, True)
+        self.innovations.append(rec)
+        return rec
+
+
+def check_unit_quaternion(q: np.ndarray, name: str, tol: float = 1e-6) -> np.ndarray:
+    """A finite unit quaternion, else :class:`InputError` naming ``name``."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (4,) or not np.isfinite(q).all():
+        raise InputError(f"{name}: expected 4 finite values [w, x, y, z], got {q.tolist()}")
+    n = float(np.linalg.norm(q))
+    if abs(n - 1.0) > tol:
+        raise InputError(f"{name}: quaternion is not unit (norm {n:.9f})")
+    return q
