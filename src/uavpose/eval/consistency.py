@@ -1,0 +1,166 @@
+"""Filter consistency: NEES of pose and full state, NIS per measurement type, chi-square bounds.
+
+Error convention is the filter's (DESIGN.md 2 and 3): truth = estimate ⊕ error, position,
+velocity and biases additive, attitude a local right perturbation ``R_gt = R_est Exp(dθ)``.
+Error-state order ``[δp, δθ, δv, δb_a, δb_g]`` (``eskf.Idx``), so a 6x6 pose covariance is the
+``[δp, δθ]`` block of P.
+
+NEES ``εᵀ P⁻¹ ε`` of a consistent filter is χ²(d); its average over N independent samples or runs
+lies in :func:`chi2_bounds` with the stated probability (Bar-Shalom, Li, Kirubarajan 2001, 5.4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+from scipy.stats import chi2
+
+from ..errors import InputError
+from .trajectory import quats_mul
+
+
+def _rows(name: str, a: Any, width: int) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    a = a[None, :] if a.ndim == 1 else a
+    if a.ndim != 2 or a.shape[1] != width:
+        raise InputError(f"consistency: {name} must be (N, {width}), got {np.shape(a)}")
+    return a
+
+
+def quats_to_rotvecs(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) of unit quaternions ``[w, x, y, z]`` (N, 4), angle in [0, pi]."""
+    q = np.where(q_wxyz[:, :1] < 0.0, -q_wxyz, q_wxyz)
+    v = q[:, 1:]
+    s = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(s, q[:, 0])
+    # angle / s -> 2 / w as s -> 0 (the first-order series)
+    factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / q[:, 0])
+    return v * factor[:, None]
+
+
+def attitude_error(q_est: np.ndarray, q_gt: np.ndarray) -> np.ndarray:
+    """``dθ = Log(R_estᵀ R_gt)`` (N, 3) [rad]: the local right error ``R_gt = R_est Exp(dθ)``."""
+    q_est, q_gt = _rows("q_est", q_est, 4), _rows("q_gt", q_gt, 4)
+    conj = q_est * np.array([1.0, -1.0, -1.0, -1.0])
+    return quats_to_rotvecs(quats_mul(conj, q_gt))
+
+
+def pose_error_vector(p_est: np.ndarray, q_est: np.ndarray, p_gt: np.ndarray, q_gt: np.ndarray) -> np.ndarray:
+    """Pose error ``[δp, δθ]`` (N, 6): ``δp = p_gt − p_est`` [m], ``δθ = Log(R_estᵀ R_gt)`` [rad]."""
+    p_est, p_gt = _rows("p_est", p_est, 3), _rows("p_gt", p_gt, 3)
+    if len(p_est) != len(p_gt):
+        raise InputError(f"consistency: {len(p_est)} estimates but {len(p_gt)} truths")
+    return np.column_stack([p_gt - p_est, attitude_error(q_est, q_gt)])
+
+
+def _field(obj: Any, *names: str) -> Any:
+    for name in names:
+        if isinstance(obj, Mapping) and name in obj:
+            return obj[name]
+        if not isinstance(obj, Mapping) and getattr(obj, name, None) is not None:
+            return getattr(obj, name)
+    return None
+
+
+def state_error_vector(est: Any, truth: Any) -> np.ndarray:
+    """Full error ``[δp, δθ, δv, δb_a, δb_g]`` (N, 15) between two states of (N,) samples.
+
+    ``est`` and ``truth`` are objects or mappings with ``p_WB``, ``q_WB``, ``v_WB``, ``b_a``, ``b_g``
+    (as ``eskf.NominalState`` and ``dataset.Truth``); raises when the truth lacks v or biases.
+    """
+    pose = pose_error_vector(_field(est, "p_WB"), _field(est, "q_WB"), _field(truth, "p_WB"), _field(truth, "q_WB"))
+    n, parts = len(pose), [pose]
+    for name in ("v_WB", "b_a", "b_g"):
+        e, t = _field(est, name), _field(truth, name)
+        if e is None or t is None:
+            raise InputError(f"consistency: full-state NEES needs {name} in estimate and truth")
+        e, t = _rows(f"est.{name}", e, 3), _rows(f"truth.{name}", t, 3)
+        if len(e) != n or len(t) != n:
+            raise InputError(f"consistency: {name} has {len(e)}/{len(t)} rows, expected {n}")
+        parts.append(t - e)
+    return np.column_stack(parts)
+
+
+def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``εᵢᵀ Pᵢ⁻¹ εᵢ`` (N,) for errors (N, d) and covariances (N, d, d), by Cholesky solves."""
+    err = np.asarray(err, dtype=float)
+    P = np.asarray(P, dtype=float)
+    err = err[None, :] if err.ndim == 1 else err
+    P = P[None] if P.ndim == 2 else P
+    n, d = err.shape
+    if P.shape != (n, d, d):
+        raise InputError(f"nees: covariances must be ({n}, {d}, {d}) for errors {err.shape}, got {P.shape}")
+    if not (np.isfinite(err).all() and np.isfinite(P).all()):
+        raise InputError("nees: non-finite error or covariance")
+    try:
+        low = np.linalg.cholesky(0.5 * (P + np.swapaxes(P, 1, 2)))
+    except np.linalg.LinAlgError as e:
+        raise InputError("nees: a covariance is not positive definite") from e
+    w = np.linalg.solve(low, err[:, :, None])[:, :, 0]
+    return np.sum(w * w, axis=1)
+
+
+def chi2_bounds(dof: int, n_runs: int, prob: float = 0.95) -> tuple[float, float]:
+    """Two-sided ``prob`` interval of the average of ``n_runs`` χ²(dof) values."""
+    if dof < 1 or n_runs < 1 or not 0.0 < prob < 1.0:
+        raise InputError(f"chi2_bounds: need dof >= 1, n_runs >= 1, 0 < prob < 1 (got {dof}, {n_runs}, {prob})")
+    lo, hi = chi2.ppf([(1.0 - prob) / 2.0, (1.0 + prob) / 2.0], dof * n_runs) / n_runs
+    return float(lo), float(hi)
+
+
+def nees_summary(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
+    """Average NEES, its ``prob`` bounds for that many samples, and the fraction of samples inside
+    the single-sample bounds (expected ≈ prob for a consistent filter)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        raise InputError("nees_summary: no NEES values")
+    lo1, hi1 = chi2_bounds(dof, 1, prob)
+    lo, hi = chi2_bounds(dof, values.size, prob)
+    mean = float(np.mean(values))
+    return {
+        "dof": int(dof),
+        "n": int(values.size),
+        "mean": mean,
+        "bounds": [lo, hi],
+        "mean_inside": bool(lo <= mean <= hi),
+        "fraction_inside_single": float(np.mean((values >= lo1) & (values <= hi1))),
+    }
+
+
+def _record_dof(rec: Any) -> int:
+    dof = _field(rec, "dof")
+    if dof is None:
+        r = _field(rec, "r")
+        if r is None:
+            raise InputError("nis_summary: a record has neither dof nor r")
+        dof = np.size(r)
+    return int(dof)
+
+
+def nis_summary(records: Iterable[Any], prob: float = 0.95) -> dict[str, dict]:
+    """Per measurement type: counts, accepted/gated, mean NIS of accepted updates and its bounds.
+
+    Records are dicts or objects with ``type`` (or ``kind``), ``nis``, ``accepted``, and ``dof``
+    (or ``r``); ``t``/``t_s``, ``S`` are not needed. Types with several dofs are split by dof.
+    """
+    groups: dict[str, list[tuple[float, bool, int]]] = {}
+    for k, rec in enumerate(records):
+        kind, nis_value = _field(rec, "type", "kind"), _field(rec, "nis")
+        if kind is None or nis_value is None:
+            raise InputError(f"nis_summary: record {k} lacks type or nis")
+        accepted = _field(rec, "accepted")
+        groups.setdefault(str(kind), []).append((float(nis_value), bool(accepted), _record_dof(rec)))
+    out = {}
+    for kind, rows in sorted(groups.items()):
+        nis_all = np.array([r[0] for r in rows])
+        acc = np.array([r[1] for r in rows])
+        dofs = {r[2] for r in rows}
+        dof = max(dofs)
+        row: dict = {"dof": dof, "n": len(rows), "accepted": int(acc.sum()), "gated": int((~acc).sum())}
+        if acc.any() and len(dofs) == 1:
+            row |= {"mean_nis": float(np.mean(nis_all[acc])), "bounds": list(chi2_bounds(dof, int(acc.sum()), prob))}
+            row["mean_inside"] = bool(row["bounds"][0] <= row["mean_nis"] <= row["bounds"][1])
+        out[kind] = row
+    return out
