@@ -1,0 +1,187 @@
+"""Initial alignment (DESIGN.md section 5; the paper's (P1)-(P5)).
+
+1. :func:`find_static_window`: the first run of static windows at least ``min_static_s`` long.
+2. :func:`coarse_alignment`: roll and pitch from gravity (P1, P2), yaw by TRIAD with the magnetic
+   field (replaces the paper's tilt-compensated heading (P3)-(P5), which has sign errors).
+3. :func:`fine_alignment`: the ESKF over the window with zero-velocity, fixed-position and
+   magnetometer-heading updates; it returns the filter that the pipeline continues with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import AlignConfig, Config
+from .dataset import ImuStream, MagStream
+from .errors import InputError
+from .eskf import Eskf, Idx, NominalState
+from .geometry import rot_to_quat
+from .models.mag import mag_heading_model
+from .models.zupt import fixed_position_model, zero_velocity_model
+
+
+@dataclass(frozen=True)
+class StaticWindow:
+    t_start_s: float
+    t_end_s: float
+
+
+@dataclass(frozen=True)
+class AlignmentResult:
+    """What alignment hands the EKF. ``filter`` is positioned at ``window.t_end_s``."""
+
+    window: StaticWindow
+    R_WB_coarse: np.ndarray
+    filter: Eskf
+    used_magnetometer: bool
+
+
+def static_thresholds(cfg: Config) -> tuple[float, float]:
+    """Accelerometer-norm std and gyro-norm mean thresholds, from the noise densities (DESIGN 5.1).
+
+    White noise of density sigma at rate f has per-sample std sigma*sqrt(f); ``acc_std_factor``
+    and ``gyro_mean_factor`` multiples of that (never below the documented floors) allow for
+    vibration and the gyro's turn-on bias.
+    """
+    a = cfg.align
+    rate = cfg.imu.rate_hz
+    acc_thr = max(a.acc_std_floor_m_s2, a.acc_std_factor * cfg.imu.accelerometer_noise_density * np.sqrt(rate))
+    gyro_thr = max(a.gyro_mean_floor_rad_s, a.gyro_mean_factor * cfg.imu.gyroscope_noise_density * np.sqrt(rate) * np.sqrt(3.0))
+    return acc_thr, gyro_thr
+
+
+def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
+    """First run of static sliding windows (step a quarter window) lasting ``min_static_s``."""
+    a: AlignConfig = cfg.align
+    acc_thr, gyro_thr = static_thresholds(cfg)
+    t = imu.t_s
+    acc_norm = np.linalg.norm(imu.acc_m_s2, axis=1)
+    gyro_norm = np.linalg.norm(imu.gyro_rad_s, axis=1)
+    step = a.window_s / 4.0
+    starts = np.arange(t[0], t[-1] - a.window_s + 1e-9, step)
+    run_start = None
+    run_end = None
+    for s in starts:
+        i0, i1 = np.searchsorted(t, [s, s + a.window_s])
+        if i1 - i0 < 3:
+            static = False
+        else:
+            an = acc_norm[i0:i1]
+            static = (
+                an.std() < acc_thr
+                and gyro_norm[i0:i1].mean() < gyro_thr
+                and abs(an.mean() - cfg.filter.gravity_m_s2) < a.acc_norm_tol_m_s2
+            )
+        if static:
+            if run_start is None:
+                run_start = s
+            run_end = s + a.window_s
+        elif run_start is not None:
+            if run_end - run_start >= a.min_static_s:
+                return StaticWindow(float(run_start), float(run_end))
+            run_start = None
+    if run_start is not None and run_end - run_start >= a.min_static_s:
+        return StaticWindow(float(run_start), float(run_end))
+    raise InputError(
+        f"imu: no static window of {a.min_static_s} s found (thresholds: acc-norm std {acc_thr:.3g} m/s^2, "
+        f"gyro-norm mean {gyro_thr:.3g} rad/s); give one with --align-window T0 T1"
+    )
+
+
+def world_field_direction(inclination_rad: float, declination_rad: float) -> np.ndarray:
+    """``m_W = [cos I sin D, cos I cos D, -sin I]`` in ENU (DESIGN.md 5.2)."""
+    ci = np.cos(inclination_rad)
+    return np.array([ci * np.sin(declination_rad), ci * np.cos(declination_rad), -np.sin(inclination_rad)])
+
+
+def _triad(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+    r1 = u1 / np.linalg.norm(u1)
+    r2 = np.cross(r1, u2)
+    n = np.linalg.norm(r2)
+    if n < 1e-6:
+        raise InputError("mag: field parallel to gravity; heading undefined")
+    r2 /= n
+    return np.column_stack([r1, r2, np.cross(r1, r2)])
+
+
+def coarse_alignment(
+    f_mean_B: np.ndarray, m_mean_B: np.ndarray | None, inclination_rad: float | None = None, declination_rad: float = 0.0
+) -> np.ndarray:
+    """``R_WB`` from the mean specific force and (optionally) the mean field (DESIGN.md 5.2).
+
+    With a field: TRIAD on (up, field). ``inclination_rad`` None takes the inclination the
+    measurement itself shows (the angle between field and horizontal), so only the declination
+    is needed. Without a field: roll (P1) and pitch (P2), yaw 0.
+    """
+    u_B = f_mean_B / np.linalg.norm(f_mean_B)
+    if m_mean_B is None:
+        roll = np.arctan2(f_mean_B[1], f_mean_B[2])
+        pitch = np.arctan2(-f_mean_B[0], np.hypot(f_mean_B[1], f_mean_B[2]))
+        cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+        return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+    if inclination_rad is None:
+        m_unit = m_mean_B / np.linalg.norm(m_mean_B)
+        inclination_rad = float(np.arcsin(np.clip(-(m_unit @ u_B), -1.0, 1.0)))
+    m_W = world_field_direction(inclination_rad, declination_rad)
+    return _triad(np.array([0.0, 0.0, 1.0]), m_W) @ _triad(u_B, m_mean_B).T
+
+
+def fine_alignment(
+    imu: ImuStream,
+    mag: MagStream | None,
+    window: StaticWindow,
+    cfg: Config,
+    inclination_rad: float | None = None,
+    declination_rad: float = 0.0,
+) -> AlignmentResult:
+    """Coarse alignment over the window, then the ESKF through it with ZUPT, fixed position and
+    magnetometer heading (DESIGN.md 5.3). The returned filter sits at the window's last sample."""
+    i0, i1 = np.searchsorted(imu.t_s, [window.t_start_s, window.t_end_s])
+    i1 = max(i1, i0 + 2)
+    f_mean = imu.acc_m_s2[i0:i1].mean(axis=0)
+    use_mag = mag is not None and cfg.align.use_magnetometer
+    m_mean = None
+    mag_idx = np.array([], dtype=int)
+    if use_mag:
+        j0, j1 = np.searchsorted(mag.t_s, [window.t_start_s, window.t_end_s])
+        if j1 - j0 < 1:
+            use_mag = False
+        else:
+            m_mean = mag.field_B[j0:j1].mean(axis=0)
+            mag_idx = np.arange(j0, j1)
+    R0 = coarse_alignment(f_mean, m_mean, inclination_rad, declination_rad)
+    b_g0 = imu.gyro_rad_s[i0:i1].mean(axis=0)  # static: the mean rate is the gyro bias
+    a = cfg.align
+    x0 = NominalState(np.zeros(3), rot_to_quat(R0), np.zeros(3), np.zeros(3), b_g0)
+    P0 = np.zeros((15, 15))
+    tilt_sigma = np.radians(2.0)
+    P0[Idx.p, Idx.p] = np.eye(3) * 1e-6
+    P0[Idx.v, Idx.v] = np.eye(3) * 1e-6
+    P0[Idx.theta, Idx.theta] = np.diag([tilt_sigma**2, tilt_sigma**2, np.radians(10.0 if use_mag else 0.1) ** 2])
+    P0[Idx.ba, Idx.ba] = np.eye(3) * a.initial_ba_sigma_m_s2**2
+    P0[Idx.bg, Idx.bg] = np.eye(3) * a.initial_bg_sigma_rad_s**2
+    kf = Eskf(
+        x0, P0, float(imu.t_s[i0]), imu.gyro_rad_s[i0], imu.acc_m_s2[i0], imu=cfg.imu,
+        gravity_m_s2=cfg.filter.gravity_m_s2, gate_probability=cfg.filter.gate_probability,
+    )
+    zupt_every = max(1, int(round(cfg.imu.rate_hz / 20.0)))  # 20 Hz pseudo-measurements
+    sigma_v = cfg.imu.accelerometer_noise_density * np.sqrt(cfg.imu.rate_hz) * 0.05
+    mag_times = mag.t_s[mag_idx] if use_mag else np.array([])
+    mag_next = 0
+    mag_min_dt = 0.1
+    last_mag_t = -np.inf
+    for k in range(i0 + 1, i1):
+        kf.predict(imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
+        if (k - i0) % zupt_every == 0:
+            kf.update(*zero_velocity_model(kf.x, max(sigma_v, 1e-3)), kind="zupt", gate=False)
+            kf.update(*fixed_position_model(kf.x, np.zeros(3), 1e-3), kind="static_position", gate=False)
+        while mag_next < len(mag_times) and mag_times[mag_next] <= imu.t_s[k]:
+            if mag_times[mag_next] - last_mag_t >= mag_min_dt:
+                field = mag.field_B[mag_idx[mag_next]]
+                kf.update(*mag_heading_model(kf.x, field, declination_rad, a.mag_heading_sigma_rad), kind="mag_heading")
+                last_mag_t = mag_times[mag_next]
+            mag_next += 1
+    # W's origin is the body at alignment: the pinned position is exactly zero.
+    return AlignmentResult(window, R0, kf, bool(use_mag))

@@ -1,0 +1,28 @@
+"""Magnetometer heading (DESIGN.md 3.5): the yaw of the measured field, tilt-compensated with
+the filter's attitude, against the yaw the world field predicts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..eskf import Idx, NominalState
+from ..geometry import quat_to_rot, skew, wrap_angle
+
+
+def mag_heading_model(
+    x: NominalState, field_B: np.ndarray, declination_rad: float, sigma_rad: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual of the horizontal field direction in W [rad], H (1x15), R.
+
+    ``h(x) = azimuth(R_WB m_B)`` with ``azimuth(m) = atan2(m_x, m_y)`` (east of north) must equal
+    the declination. With ``R = R_hat Exp(dtheta)``, ``dm_W/ddtheta = -R_hat [m_B x]``.
+    """
+    R_WB = quat_to_rot(x.q_WB)
+    m_W = R_WB @ field_B
+    azimuth = np.arctan2(m_W[0], m_W[1])
+    r = np.array([wrap_angle(declination_rad - azimuth)])
+    horiz2 = m_W[0] ** 2 + m_W[1] ** 2
+    da_dm = np.array([m_W[1], -m_W[0], 0.0]) / horiz2
+    H = np.zeros((1, 15))
+    H[0, Idx.theta] = da_dm @ (-R_WB @ skew(field_B))
+    return r, H, np.array([[sigma_rad**2]])

@@ -1,0 +1,37 @@
+"""Visual pose measurement through the camera-IMU extrinsics (DESIGN.md 3.4; the paper's (P28)-(P30),
+corrected: the attitude residual is a 3-vector and its H block is ``R_BC^T``, not ``I``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..eskf import Idx, NominalState
+from ..geometry import quat_to_rot, skew, so3_log
+
+
+def vo_to_world(p_VC: np.ndarray, R_VC: np.ndarray, scale: float, T_WV: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``p~_WC = R_WV lambda p_VC + p_WV``, ``R~_WC = R_WV R_VC`` (DESIGN.md 3.4)."""
+    R_WV = T_WV[:3, :3]
+    return R_WV @ (scale * p_VC) + T_WV[:3, 3], R_WV @ R_VC
+
+
+def visual_pose_model(
+    x: NominalState,
+    p_WC_meas: np.ndarray,
+    R_WC_meas: np.ndarray,
+    T_BC: np.ndarray,
+    sigma_p_m: float,
+    sigma_theta_rad: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual ``[r_p, r_theta]``, H (6x15) and R of a camera pose already put in W."""
+    R_WB = quat_to_rot(x.q_WB)
+    R_BC, p_BC = T_BC[:3, :3], T_BC[:3, 3]
+    p_WC_hat = x.p_WB + R_WB @ p_BC
+    R_WC_hat = R_WB @ R_BC
+    r = np.concatenate([p_WC_meas - p_WC_hat, so3_log(R_WC_hat.T @ R_WC_meas)])
+    H = np.zeros((6, 15))
+    H[0:3, Idx.p] = np.eye(3)
+    H[0:3, Idx.theta] = -R_WB @ skew(p_BC)
+    H[3:6, Idx.theta] = R_BC.T
+    R = np.diag(np.r_[np.full(3, sigma_p_m**2), np.full(3, sigma_theta_rad**2)])
+    return r, H, R
