@@ -11,7 +11,7 @@ Definitions follow evo 1.38 so that numbers agree with it (tests/eval compare to
   metres of travelled path (both as evo's ``id_pairs_from_delta``, pairs taken from the estimate by
   default) or seconds (evo has no time delta; same rule with elapsed time in place of path).
 - Segments: pairs (i, j) whose *ground-truth* path length is closest to L (within ``rel_tol``·L),
-  every pose a start, errors also per metre as KITTI (``%`` and ``deg/m``).
+  every pose a start, errors also per metre of that segment as KITTI (``%`` and ``deg/m``).
 
 Statistics are evo's: rmse, mean, median, std (population, ddof=0), min, max, sse, n.
 The paper's Table 2 (per-axis errors without alignment) lives in ``table2.py`` and is re-exported.
@@ -191,7 +191,8 @@ def rpe_segments(
     """RPE over ground-truth path segments (rpg/KITTI); lengths default to ``fractions`` of the path.
 
     One dict per length with ``length_m``, ``n_pairs`` and stats of ``trans`` [m], ``trans_pct``
-    [% of L], ``rot_deg`` [deg] and ``rot_deg_per_m``; a length with no segment has ``n_pairs`` 0.
+    [% of the segment's truth path], ``rot_deg`` [deg] and ``rot_deg_per_m``; a length with no
+    segment has ``n_pairs`` 0.
     """
     est, gt = _check_pair(est, gt)
     dist = path_lengths(gt.p)
@@ -204,13 +205,15 @@ def rpe_segments(
         pairs = _closest_after(dist, float(length), float(length) * rel_tol) if len(gt) > 1 else np.zeros((0, 2))
         row: dict = {"length_m": float(length), "n_pairs": int(len(pairs))}
         if len(pairs):
-            trans, rot = relative_errors(est, gt, pairs.astype(int))
+            pairs = pairs.astype(int)
+            trans, rot = relative_errors(est, gt, pairs)
             rot_deg = np.degrees(rot)
+            seg_m = dist[pairs[:, 1]] - dist[pairs[:, 0]]  # each segment's own length, within rel_tol of L
             row |= {
                 "trans": error_stats(trans),
-                "trans_pct": error_stats(100.0 * trans / length),
+                "trans_pct": error_stats(100.0 * trans / seg_m),
                 "rot_deg": error_stats(rot_deg),
-                "rot_deg_per_m": error_stats(rot_deg / length),
+                "rot_deg_per_m": error_stats(rot_deg / seg_m),
             }
         out.append(row)
     return out

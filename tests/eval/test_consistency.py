@@ -1,0 +1,126 @@
+"""consistency: pose/state error convention, NEES against chi-square bounds, NIS summaries."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from eval_helpers import synthetic_trajectory
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from uavpose.eskf import Innovation
+from uavpose.errors import InputError
+from uavpose.eval.consistency import (
+    chi2_bounds,
+    nees,
+    nees_summary,
+    nis_summary,
+    pose_error_vector,
+    state_error_vector,
+)
+from uavpose.geometry import quat_exp, quat_mul
+
+
+def random_spd(rng: np.random.Generator, n: int, d: int) -> np.ndarray:
+    a = rng.normal(size=(n, d, d)) * rng.uniform(0.01, 1.0, size=(n, 1, d))
+    return a @ np.swapaxes(a, 1, 2) + 1e-4 * np.eye(d)
+
+
+def perturb(p, q, dx):
+    """truth = estimate ⊕ dx with the filter's convention (position additive, attitude right)."""
+    return p + dx[:, :3], np.array([quat_mul(qk, quat_exp(d)) for qk, d in zip(q, dx[:, 3:6])])
+
+
+class TestChi2Bounds:
+    def test_values(self):
+        lo, hi = chi2_bounds(6, 1)
+        assert (lo, hi) == pytest.approx((chi2.ppf(0.025, 6), chi2.ppf(0.975, 6)))
+        assert chi2_bounds(3, 50) == pytest.approx(tuple(chi2.ppf([0.025, 0.975], 150) / 50))
+
+    def test_narrow_with_more_runs(self):
+        lo1, hi1 = chi2_bounds(15, 1)
+        lo, hi = chi2_bounds(15, 100)
+        assert lo1 < lo < 15 < hi < hi1
+
+    def test_bad_arguments(self):
+        with pytest.raises(InputError):
+            chi2_bounds(0, 10)
+
+
+class TestPoseError:
+    def test_recovers_known_right_perturbation(self):
+        traj = synthetic_trajectory(n=50, seed=1)
+        dx = np.random.default_rng(1).normal(0, 0.1, (50, 6))
+        p_gt, q_gt = perturb(traj.p, traj.q_wxyz, dx)
+        np.testing.assert_allclose(pose_error_vector(traj.p, traj.q_wxyz, p_gt, q_gt), dx, atol=1e-12)
+
+    def test_attitude_part_matches_scipy(self):
+        rng = np.random.default_rng(2)
+        r_est, r_gt = Rotation.random(20, random_state=rng), Rotation.random(20, random_state=rng)
+        to_wxyz = lambda r: r.as_quat()[:, [3, 0, 1, 2]]  # noqa: E731
+        err = pose_error_vector(np.zeros((20, 3)), to_wxyz(r_est), np.zeros((20, 3)), to_wxyz(r_gt))
+        np.testing.assert_allclose(err[:, 3:], (r_est.inv() * r_gt).as_rotvec(), atol=1e-12)
+
+
+class TestNees:
+    @pytest.mark.parametrize("d", [6, 15])
+    def test_gaussian_errors_with_their_covariance_are_consistent(self, d):
+        rng = np.random.default_rng(100 + d)
+        n = 2000
+        p = random_spd(rng, n, d)
+        err = np.einsum("nij,nj->ni", np.linalg.cholesky(p), rng.normal(size=(n, d)))
+        summary = nees_summary(nees(err, p), d)
+        assert summary["mean_inside"], summary
+        assert summary["fraction_inside_single"] == pytest.approx(0.95, abs=0.02)
+        # an overconfident filter (P four times too small) is caught
+        assert not nees_summary(nees(err, p / 4.0), d)["mean_inside"]
+
+    def test_pose_nees_end_to_end_in_the_filters_convention(self):
+        rng = np.random.default_rng(7)
+        est = synthetic_trajectory(n=1500, seed=7)
+        p = random_spd(rng, len(est), 6) * 0.05**2  # attitude sigmas well below pi (no Log wrap)
+        dx = np.einsum("nij,nj->ni", np.linalg.cholesky(p), rng.normal(size=(len(est), 6)))
+        p_gt, q_gt = perturb(est.p, est.q_wxyz, dx)
+        values = nees(pose_error_vector(est.p, est.q_wxyz, p_gt, q_gt), p)
+        lo, hi = chi2_bounds(6, len(values))
+        assert lo <= values.mean() <= hi
+
+    def test_matches_explicit_inverse(self):
+        rng = np.random.default_rng(3)
+        p = random_spd(rng, 5, 4)
+        e = rng.normal(size=(5, 4))
+        want = [ek @ np.linalg.inv(pk) @ ek for ek, pk in zip(e, p)]
+        np.testing.assert_allclose(nees(e, p), want, rtol=1e-10)
+
+    def test_refuses_non_positive_definite(self):
+        with pytest.raises(InputError, match="positive definite"):
+            nees(np.ones((1, 2)), -np.eye(2)[None])
+
+
+def test_full_state_error_order():
+    rng = np.random.default_rng(4)
+    est = synthetic_trajectory(n=10, seed=4)
+    dx = rng.normal(0, 0.1, (10, 15))
+    p_gt, q_gt = perturb(est.p, est.q_wxyz, dx)
+    zeros = np.zeros((10, 3))
+    e = {"p_WB": est.p, "q_WB": est.q_wxyz, "v_WB": zeros, "b_a": zeros, "b_g": zeros}
+    t = {"p_WB": p_gt, "q_WB": q_gt, "v_WB": dx[:, 6:9], "b_a": dx[:, 9:12], "b_g": dx[:, 12:15]}
+    np.testing.assert_allclose(state_error_vector(e, t), dx, atol=1e-12)
+    with pytest.raises(InputError, match="v_WB"):
+        state_error_vector(e, {"p_WB": p_gt, "q_WB": q_gt})
+
+
+def test_nis_summary_per_type():
+    rng = np.random.default_rng(5)
+    records = [{"type": "range", "t": 0.1 * k, "nis": float(v), "dof": 1, "accepted": v < 10.8} for k, v in enumerate(rng.chisquare(1, 400))]
+    records.append({"type": "range", "t": 99.0, "nis": 50.0, "dof": 1, "accepted": False})
+    for k in range(300):
+        r = rng.normal(size=6)
+        records.append(Innovation("visual_pose", 0.04 * k, r, np.eye(6), float(r @ r), True))
+    out = nis_summary(records)
+    assert set(out) == {"range", "visual_pose"}
+    assert out["range"]["n"] == 401 and out["range"]["gated"] == 401 - out["range"]["accepted"] >= 1
+    assert out["visual_pose"]["dof"] == 6 and out["visual_pose"]["accepted"] == 300
+    assert out["visual_pose"]["mean_inside"]
+    lo, hi = out["visual_pose"]["bounds"]
+    assert lo < 6 < hi
