@@ -74,6 +74,9 @@ class VisionConfig:
 
     sigma_p_m: float = 0.5  # position noise of a scaled VO pose [m]
     sigma_theta_rad: float = math.radians(3.0)  # attitude noise of a VO pose [rad]
+    range_sigma_m: float = 0.03  # range-height measurement noise [m] (sonar noise + flat-ground error)
+    use_range_height: bool = True  # fuse range height over flat ground (DESIGN 3.5, beyond the paper)
+    use_mag_heading: bool = False  # fuse magnetometer heading after alignment (beyond the paper)
 
 
 @dataclass(frozen=True)

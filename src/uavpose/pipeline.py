@@ -1,0 +1,340 @@
+"""The event loop: alignment, then scale, then fusion; output at the IMU rate (DESIGN.md section 8).
+
+:class:`Estimator` is the streaming API (push samples in time order, read the state); it owns the
+ESKF after alignment. :func:`run_pipeline` runs a whole :class:`~uavpose.dataset.Dataset` through
+it: the IMU is pushed in batches between measurements (the compiled kernel), each measurement at
+its own time (the IMU step split there, the sample interpolated).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .align import AlignmentResult, StaticWindow, find_static_window, fine_alignment
+from .config import Config
+from .dataset import Calibration, Dataset
+from .errors import FilterError, InputError
+from .eskf import Eskf, Idx, check_unit_quaternion
+from .frames import R_WV_from_frame, VoAnchor, average_rotation
+from .geometry import quat_to_rot, quats_to_rots, rots_to_quats
+from .models.mag import mag_heading_model
+from .models.range_height import range_height_model, tilt_cosine
+from .models.visual_pose import visual_pose_model, vo_to_world
+from .scale import ScaleEstimator
+
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class StreamCounts:
+    """Per-stream bookkeeping (summary.json): read = used + gated + unused + late + dropped."""
+
+    read: int = 0
+    used: int = 0
+    gated: int = 0
+    unused: int = 0  # arrived in a phase that does not fuse it (before scale, no T_WV, out of reach)
+    late: int = 0
+    dropped: int = 0  # malformed, refused before it reached the filter
+
+
+@dataclass
+class _ScaleFrame:
+    t_s: float
+    p_VC: np.ndarray
+    R_VC: np.ndarray
+    h_C: float | None = None  # camera height over ground from the range sensor [m]
+
+
+@dataclass
+class Estimator:
+    """Streaming estimator after alignment (DESIGN.md section 8). Push measurements in time order."""
+
+    cfg: Config
+    calib: Calibration
+    alignment: AlignmentResult
+    ground_z_m: float = 0.0
+    use_range_height: bool = True
+    use_mag_heading: bool = False
+    counts: dict[str, StreamCounts] = field(default_factory=dict)
+    scale: ScaleEstimator | None = None
+    anchor: VoAnchor | None = None
+    scale_value: float | None = None
+    fusing_since_s: float | None = None
+    _frames: list[_ScaleFrame] = field(default_factory=list)
+    _R_WV_samples: list[np.ndarray] = field(default_factory=list)
+    _last_range: tuple[float, float | None] | None = None
+    _segment: int | None = None
+
+    def __post_init__(self) -> None:
+        self.kf: Eskf = self.alignment.filter
+        self.scale = ScaleEstimator(self.cfg.scale)
+        for s in ("imu", "range", "vo", "mag"):
+            self.counts[s] = StreamCounts()
+
+    # ------------------------------------------------------------ IMU
+
+    def push_imu_batch(self, t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray) -> dict[str, np.ndarray]:
+        """Propagate through IMU samples (validated stream); returns per-sample outputs."""
+        n = len(t_s)
+        self.counts["imu"].read += n
+        out = self.kf.predict_batch(t_s, gyro, acc)
+        self.counts["imu"].used += n
+        return out
+
+    def _late(self, stream: str, t_s: float) -> bool:
+        if t_s < self.kf.t_s - 1e-12:
+            self.counts[stream].late += 1
+            return True
+        return False
+
+    # ------------------------------------------------------------ range
+
+    def push_range(self, t_s: float, range_m: float) -> None:
+        """A range reading at the filter's current time (the caller propagated to ``t_s``)."""
+        c = self.counts["range"]
+        c.read += 1
+        if self._late("range", t_s):
+            return
+        R_WB = quat_to_rot(self.kf.x.q_WB)
+        T_BR = self.calib.T_BR
+        valid = (
+            T_BR is not None
+            and np.isfinite(range_m)
+            and self.calib.range_min_m <= range_m <= self.calib.range_max_m
+            and tilt_cosine(R_WB, T_BR) >= np.cos(self.cfg.scale.max_tilt_rad)
+        )
+        h_C = None
+        if valid:
+            h_R = range_m * tilt_cosine(R_WB, T_BR)
+            h_C = h_R + float((R_WB @ (self.calib.T_BC[:3, 3] - T_BR[:3, 3]))[2])
+        self._resolve_frames(t_s, h_C)
+        self._last_range = (t_s, h_C)
+        if not valid:
+            c.unused += 1
+            return
+        if self.use_range_height:
+            rec = self.kf.update(*range_height_model(self.kf.x, range_m, T_BR, self.ground_z_m, self.cfg.vision.range_sigma_m), kind="range_height")
+            if rec.accepted:
+                c.used += 1
+            else:
+                c.gated += 1
+        else:
+            c.used += 1  # used for the scale pairs
+
+    def _resolve_frames(self, t_s: float, h_C: float | None) -> None:
+        """Give the queued scale frames their range height, interpolated between two valid readings."""
+        if not self._frames or self._last_range is None:
+            return
+        t_prev, h_prev = self._last_range
+        for fr in self._frames:
+            if fr.h_C is None and t_prev <= fr.t_s <= t_s and h_prev is not None and h_C is not None:
+                a = (fr.t_s - t_prev) / (t_s - t_prev) if t_s > t_prev else 0.0
+                fr.h_C = (1 - a) * h_prev + a * h_C
+        self._make_pairs(t_s)
+
+    def _make_pairs(self, t_now: float) -> None:
+        """Pairs of frames ``pair_dt_s`` apart with range heights at both ends (DESIGN.md section 6)."""
+        frames = self._frames
+        while len(frames) >= 2:
+            first = frames[0]
+            if first.h_C is None and first.t_s < t_now - 0.2:
+                frames.pop(0)  # never got a valid range height (dropout or out of reach)
+                continue
+            if first.h_C is None:
+                return
+            j = next((i for i, f in enumerate(frames) if f.t_s - first.t_s >= self.cfg.scale.pair_dt_s - 1e-6), None)
+            if j is None:
+                return
+            end = frames[j]
+            if end.h_C is None:
+                if end.t_s < t_now - 0.2:
+                    frames.pop(0)
+                    continue
+                return
+            R_WV = average_rotation(self._R_WV_samples)
+            z = float((R_WV @ (end.p_VC - first.p_VC))[2])
+            self.scale.add(first.t_s, end.t_s, z, end.h_C - first.h_C)
+            del frames[:j]
+
+    # ------------------------------------------------------------ VO
+
+    def push_vo(self, t_s: float, p_VC: np.ndarray, q_VC: np.ndarray, segment: int = 0) -> None:
+        """A VO camera pose in V at the filter's current time."""
+        c = self.counts["vo"]
+        c.read += 1
+        try:
+            check_unit_quaternion(q_VC, "vo.q_VC", tol=1e-3)
+            if not np.isfinite(p_VC).all():
+                raise InputError("vo.p_VC: non-finite value")
+        except InputError:
+            c.dropped += 1
+            return
+        if self._late("vo", t_s):
+            return
+        R_VC = quat_to_rot(np.asarray(q_VC) / np.linalg.norm(q_VC))
+        if self._segment is not None and segment != self._segment:
+            self._new_segment()
+        self._segment = segment
+        x = self.kf.x
+        R_WB = quat_to_rot(x.q_WB)
+        if self.anchor is None:
+            self._R_WV_samples.append(R_WV_from_frame(R_WB, self.calib.T_BC[:3, :3], R_VC))
+            self._frames.append(_ScaleFrame(t_s, np.asarray(p_VC, float), R_VC))
+            if not self.scale.accepted():
+                c.unused += 1
+                return
+            self.scale_value = self.scale.estimate()[0]
+            self.anchor = VoAnchor.at_frame(R_WB, x.p_WB, self.calib.T_BC, p_VC, average_rotation(self._R_WV_samples), segment)
+            self.fusing_since_s = t_s
+            self._frames.clear()
+        p_WC, R_WC = vo_to_world(np.asarray(p_VC, float), R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
+        v = self.cfg.vision
+        rec = self.kf.update(*visual_pose_model(x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad), kind="visual_pose")
+        if rec.accepted:
+            c.used += 1
+        else:
+            c.gated += 1
+
+    def _new_segment(self) -> None:
+        """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
+        self.anchor = None
+        self.scale = ScaleEstimator(self.cfg.scale)
+        self._frames.clear()
+        self._R_WV_samples.clear()
+
+    # ------------------------------------------------------------ magnetometer
+
+    def push_mag(self, t_s: float, field_B: np.ndarray) -> None:
+        c = self.counts["mag"]
+        c.read += 1
+        if self._late("mag", t_s):
+            return
+        if not self.use_mag_heading:
+            c.unused += 1
+            return
+        rec = self.kf.update(
+            *mag_heading_model(self.kf.x, field_B, self.calib.mag_declination_rad, self.cfg.align.mag_heading_sigma_rad),
+            kind="mag_heading",
+        )
+        c.used += rec.accepted
+        c.gated += not rec.accepted
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced; the CLI writes it, eval reads it."""
+
+    t_s: np.ndarray
+    p_WB: np.ndarray
+    q_WB: np.ndarray
+    v_WB: np.ndarray
+    b_a: np.ndarray
+    b_g: np.ndarray
+    sigma: np.ndarray  # (N, 15) one-sigma of the error state, DESIGN.md order
+    imu_gap: np.ndarray  # (N,) bool
+    window: StaticWindow
+    estimator: Estimator
+    ins_alone: dict[str, np.ndarray]
+    vo_world: dict[str, np.ndarray] | None
+
+
+def _ground_height(ds: Dataset, align: AlignmentResult, cfg: Config) -> float:
+    """Ground z below the origin from the range readings in the static window (0 if none)."""
+    if ds.range is None or ds.calib.T_BR is None:
+        return 0.0
+    w = align.window
+    sel = (ds.range.t_s >= w.t_start_s) & (ds.range.t_s <= w.t_end_s) & np.isfinite(ds.range.range_m)
+    if not sel.any():
+        return 0.0
+    R_WB = quat_to_rot(align.filter.x.q_WB)
+    T_BR = ds.calib.T_BR
+    h = np.median(ds.range.range_m[sel]) * tilt_cosine(R_WB, T_BR)
+    return float((R_WB @ T_BR[:3, 3])[2] - h)
+
+
+def run_pipeline(ds: Dataset, cfg: Config | None = None, align_window: tuple[float, float] | None = None) -> RunResult:
+    """Align, collect scale pairs, fuse; one output state per IMU sample after alignment."""
+    cfg = cfg or Config()
+    window = StaticWindow(*align_window) if align_window else find_static_window(ds.imu, cfg)
+    incl = ds.calib.mag_inclination_rad
+    alignment = fine_alignment(ds.imu, ds.mag, window, cfg, incl, ds.calib.mag_declination_rad)
+    est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
+                    use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading)
+    kf = est.kf
+    imu = ds.imu
+    k_start = int(np.searchsorted(imu.t_s, kf.t_s, side="right"))
+    ins_alone = _ins_alone(kf, imu, k_start)
+    events = _measurement_events(ds, kf.t_s)
+    n_out = len(imu) - k_start
+    out_p = np.empty((n_out, 3)); out_q = np.empty((n_out, 4)); out_v = np.empty((n_out, 3))
+    out_ba = np.empty((n_out, 3)); out_bg = np.empty((n_out, 3)); out_sd = np.empty((n_out, 15))
+    k = k_start
+    for t_ev, kind, idx in events:
+        k_end = int(np.searchsorted(imu.t_s, t_ev, side="right"))  # IMU first on ties
+        if k_end > k:
+            o = est.push_imu_batch(imu.t_s[k:k_end], imu.gyro_rad_s[k:k_end], imu.acc_m_s2[k:k_end])
+            sl = slice(k - k_start, k_end - k_start)
+            out_p[sl], out_q[sl], out_v[sl] = o["p"], o["q"], o["v"]
+            out_ba[sl], out_bg[sl] = kf.x.b_a, kf.x.b_g
+            out_sd[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
+            k = k_end
+        if k >= len(imu):
+            break
+        kf.predict_to(t_ev, imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
+        try:
+            if kind == 0:
+                est.push_range(t_ev, float(ds.range.range_m[idx]))
+            elif kind == 1:
+                seg = int(ds.vo.segment[idx])
+                est.push_vo(t_ev, ds.vo.p_VC[idx], ds.vo.q_VC[idx], seg)
+            else:
+                est.push_mag(t_ev, ds.mag.field_B[idx])
+        except FilterError:
+            est.counts[("range", "vo", "mag")[kind]].dropped += 1
+    if k < len(imu):
+        o = est.push_imu_batch(imu.t_s[k:], imu.gyro_rad_s[k:], imu.acc_m_s2[k:])
+        sl = slice(k - k_start, None)
+        out_p[sl], out_q[sl], out_v[sl] = o["p"], o["q"], o["v"]
+        out_ba[sl], out_bg[sl] = kf.x.b_a, kf.x.b_g
+        out_sd[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
+    t_out = imu.t_s[k_start:]
+    gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
+    return RunResult(t_out, out_p, out_q, out_v, out_ba, out_bg, out_sd, gaps, window, est, ins_alone,
+                     _vo_world(ds, est))
+
+
+def _measurement_events(ds: Dataset, t_from: float) -> list[tuple[float, int, int]]:
+    """(time, kind, index) of every measurement after ``t_from``, in time order; VO before
+    ``t_from`` (kept from before alignment) enters at ``t_from``."""
+    ev: list[tuple[float, int, int]] = []
+    if ds.range is not None:
+        ev += [(float(t), 0, i) for i, t in enumerate(ds.range.t_s) if t > t_from]
+    if ds.vo is not None:
+        ev += [(max(float(t), t_from), 1, i) for i, t in enumerate(ds.vo.t_s)]
+    if ds.mag is not None:
+        ev += [(float(t), 2, i) for i, t in enumerate(ds.mag.t_s) if t > t_from]
+    ev.sort(key=lambda e: (e[0], e[1], e[2]))
+    return ev
+
+
+def _ins_alone(kf: Eskf, imu, k_start: int) -> dict[str, np.ndarray]:
+    """INS alone from the aligned state, no updates (the paper's INS row)."""
+    twin = Eskf(kf.x, kf.P, kf.t_s, kf.gyro_rad_s, kf.acc_m_s2, imu=kf.imu, gravity_m_s2=kf.gravity_m_s2)
+    o = twin.predict_batch(imu.t_s[k_start:], imu.gyro_rad_s[k_start:], imu.acc_m_s2[k_start:])
+    return {"t_s": imu.t_s[k_start:], "p_WB": o["p"], "q_WB": o["q"]}
+
+
+def _vo_world(ds: Dataset, est: Estimator) -> dict[str, np.ndarray] | None:
+    """VO alone, scaled by the estimated scale and put in W by the filter's ``T_WV``; body poses."""
+    if ds.vo is None or est.anchor is None:
+        return None
+    sel = ds.vo.segment == est.anchor.segment
+    T_WV = est.anchor.T_WV(est.scale_value)
+    R_BC, p_BC = ds.calib.T_BC[:3, :3], ds.calib.T_BC[:3, 3]
+    R_VC = quats_to_rots(ds.vo.q_VC[sel])
+    R_WB = T_WV[:3, :3] @ R_VC @ R_BC.T
+    p_WC = (T_WV[:3, :3] @ (est.scale_value * ds.vo.p_VC[sel]).T).T + T_WV[:3, 3]
+    p_WB = p_WC - np.einsum("nij,j->ni", R_WB, p_BC)
+    return {"t_s": ds.vo.t_s[sel], "p_WB": p_WB, "q_WB": rots_to_quats(R_WB)}
