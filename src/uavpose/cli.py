@@ -1,0 +1,87 @@
+"""Command line: parse, call one library function, print; the project's errors become one line
+and a non-zero exit."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from .errors import UavposeError
+
+
+def _seeds(args: argparse.Namespace) -> list[int]:
+    if args.seeds:
+        try:
+            a, _, b = args.seeds.partition("-")
+            lo, hi = int(a), int(b or a)
+        except ValueError:
+            raise UavposeError(f"--seeds: expected A-B (e.g. 0-9), got {args.seeds!r}") from None
+        if hi < lo:
+            raise UavposeError(f"--seeds: {args.seeds!r} is empty")
+        return list(range(lo, hi + 1))
+    return [args.seed]
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import DemoConfig, run_demo, summary_rows
+    from .eval.table2 import format_table2
+
+    seeds = _seeds(args)
+    out = Path(args.out) if args.out else None
+    result = run_demo(seeds, out, DemoConfig(), progress=lambda s: print(f"seed {s} done", file=sys.stderr) if len(seeds) > 1 else None)
+    m = result.get("mean", result)
+    title = f"paper-outdoor, seed {seeds[0]}" if len(seeds) == 1 else f"paper-outdoor, mean over seeds {seeds[0]}-{seeds[-1]}"
+    print(f"Table 2 ({title}): Max / Std / RMSE; ours beside the paper's")
+    print(format_table2(summary_rows(result)))
+    sc = m["scale"]
+    print(f"scale: {sc['estimate']:.3f} +- {sc['sigma']:.3f} (truth {sc['truth']}); output rate {m['rate_hz']:.1f} Hz")
+    if out:
+        print(f"wrote {out}/trajectory.tum, metrics.json, config.yaml")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .io.asl import write_asl
+    from .sim.scenarios import simulate
+
+    ds = simulate(args.scenario, args.seed)
+    write_asl(ds, Path(args.out))
+    print(f"wrote {args.out}/mav0 ({len(ds.imu)} IMU samples, {len(ds.vo) if ds.vo else 0} VO poses)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
+    p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="simulate the paper's outdoor flight, fuse it, print Table 2")
+    g = d.add_mutually_exclusive_group()
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seeds", help="a range of seeds A-B; prints the mean")
+    d.add_argument("--out", help="output folder (trajectory.tum, metrics.json, config.yaml)")
+    d.set_defaults(func=cmd_demo)
+    s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
+    s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
+    s.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="uavpose: %(message)s")
+    try:
+        return int(args.func(args))
+    except UavposeError as e:
+        print(f"uavpose: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("uavpose: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

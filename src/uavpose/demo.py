@@ -1,0 +1,115 @@
+"""The main job: simulate the paper's outdoor flight, run the pipeline, score it like the paper's
+Table 2 (fused, VO alone, INS alone), and write the run folder. Library code: returns results,
+never prints."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import Config, dump_yaml
+from .dataset import Dataset
+from .eval.table2 import AXES, STATS, table2_blocks
+from .eval.trajectory import Trajectory
+from .io.atomic import atomic_open, atomic_write_text
+from .pipeline import RunResult, run_pipeline
+from .sim.config import SimConfig
+from .sim.scenarios import default_config, simulate
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """The resolved config of a demo run: the simulator's and the estimator's."""
+
+    scenario: str = "paper-outdoor"
+    sim: SimConfig = field(default_factory=lambda: default_config("paper-outdoor"))
+    estimator: Config = field(default_factory=Config)
+
+
+def result_trajectory(res: RunResult) -> Trajectory:
+    return Trajectory(res.t_s, res.p_WB, res.q_WB)
+
+
+def score_run(ds: Dataset, res: RunResult) -> dict:
+    """Table 2 blocks for fused, VO alone and INS alone over the same span (after alignment)."""
+    truth = Trajectory(ds.truth.t_s, ds.truth.p_WB, ds.truth.q_WB)
+    out: dict = {}
+    out["fused"] = table2_blocks(result_trajectory(res), truth)
+    ins = res.ins_alone
+    out["ins"] = table2_blocks(Trajectory(ins["t_s"], ins["p_WB"], ins["q_WB"]), truth)
+    if res.vo_world is not None:
+        vo = res.vo_world
+        keep = vo["t_s"] >= res.t_s[0]
+        out["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth)
+    est = res.estimator
+    lam, sig = est.scale.estimate() if est.scale_value is None else (est.scale_value, est.scale.estimate()[1])
+    out["scale"] = {"estimate": float(lam), "truth": ds.meta.get("scale_truth"), "sigma": float(sig), "pairs": est.scale.n_used}
+    dt = np.diff(res.t_s)
+    out["rate_hz"] = float(1.0 / np.mean(dt)) if len(dt) else 0.0
+    out["fusing_since_s"] = est.fusing_since_s
+    out["updates"] = {k: vars(v) for k, v in est.kf.counts.items()}
+    out["streams"] = {k: vars(v) for k, v in est.counts.items()}
+    return out
+
+
+def write_tum(path: Path, t_s: np.ndarray, p: np.ndarray, q_wxyz: np.ndarray) -> None:
+    """TUM trajectory ``t x y z qx qy qz qw`` (body pose in W), written atomically."""
+    rows = np.column_stack([t_s, p, q_wxyz[:, 1:4], q_wxyz[:, 0:1]])
+    with atomic_open(path) as f:
+        f.write("# t[s] x y z qx qy qz qw  (uavpose: body pose in W)\n")
+        np.savetxt(f, rows, fmt="%.9f")
+
+
+def mean_metrics(per_seed: list[dict]) -> dict:
+    """Mean over seeds of every Table 2 cell and of the scale."""
+    mean: dict = {}
+    for method in ("fused", "vo", "ins"):
+        if all(method in m for m in per_seed):
+            mean[method] = {ax: {s: float(np.mean([m[method][ax][s] for m in per_seed])) for s in STATS} for ax in AXES}
+    mean["scale"] = {
+        "estimate": float(np.mean([m["scale"]["estimate"] for m in per_seed])),
+        "truth": per_seed[0]["scale"]["truth"],
+        "sigma": float(np.mean([m["scale"]["sigma"] for m in per_seed])),
+    }
+    mean["rate_hz"] = float(np.mean([m["rate_hz"] for m in per_seed]))
+    return mean
+
+
+def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = None, progress=None) -> dict:
+    """Simulate and run every seed; write the run folder(s) when ``out_dir`` is given.
+
+    One seed: ``out_dir/{trajectory.tum, metrics.json, config.yaml}``. Several: one sub-folder per
+    seed with its trajectory and metrics, and ``metrics.json`` at the top with the per-seed values
+    and their mean.
+    """
+    cfg = cfg or DemoConfig()
+    per_seed = []
+    for seed in seeds:
+        ds = simulate(cfg.scenario, seed, cfg.sim)
+        res = run_pipeline(ds, cfg.estimator)
+        m = score_run(ds, res)
+        m["seed"] = seed
+        per_seed.append(m)
+        if out_dir is not None:
+            d = Path(out_dir) if len(seeds) == 1 else Path(out_dir) / f"seed_{seed:02d}"
+            write_tum(d / "trajectory.tum", res.t_s, res.p_WB, res.q_WB)
+            if len(seeds) > 1:
+                atomic_write_text(d / "metrics.json", json.dumps(m, indent=2))
+        if progress is not None:
+            progress(seed)
+    result = per_seed[0] if len(seeds) == 1 else {"seeds": per_seed, "mean": mean_metrics(per_seed)}
+    if out_dir is not None:
+        atomic_write_text(Path(out_dir) / "metrics.json", json.dumps(result, indent=2))
+        atomic_write_text(Path(out_dir) / "config.yaml", dump_yaml(cfg))
+    return result
+
+
+def summary_rows(result: dict) -> dict:
+    """The rows for :func:`uavpose.eval.table2.format_table2` (mean over seeds when several)."""
+    m = result.get("mean", result)
+    labels = {"fused": "fused", "vo": "ORB-SLAM", "ins": "INS"}  # paired with the paper's rows
+    return {labels[k]: m[k] for k in ("fused", "vo", "ins") if k in m}
+
