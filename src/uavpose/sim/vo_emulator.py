@@ -1,0 +1,107 @@
+"""Monocular VO emulator and its error figures against truth (DESIGN.md sections 3.4 and 12).
+
+The VO reports the camera pose in V (the true camera frame at the VO's first frame) in VO units
+(metres / λ). Errors (sized in :class:`~uavpose.sim.config.VoSimConfig`, reasons there):
+- attitude: ``R_VC' = R_VC Exp(d_drift) Exp(d_white)``, both per camera axis (right perturbation);
+- position: scale drift on each increment, ``p' = Σ exp(ℓ_k) Δp_k``; plus an isotropic random
+  walk in V; plus white noise in C (``R_VC n_C``), largest along the optical axis.
+Position and attitude errors are independent (not coupled through the path), on purpose.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..dataset import Dataset, VoStream
+from ..geometry import pose_inv, rots_to_rpy, wrap_angle
+from .config import VoSimConfig
+from .trajectory import Kinematics, quats_to_rots_wxyz, rots_to_quats_wxyz
+
+
+def camera_poses_W(kin: Kinematics, T_BC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """True ``R_WC`` (N, 3, 3) and ``p_WC`` (N, 3) of the camera at the instants of ``kin``."""
+    R_WC = kin.R_WB @ T_BC[:3, :3]
+    p_WC = kin.p_W + np.einsum("nij,j->ni", kin.R_WB, T_BC[:3, 3])
+    return R_WC, p_WC
+
+
+def _random_walk(n: int, dt_s: float, density: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    steps = np.asarray(density, dtype=float) * math.sqrt(dt_s) * rng.standard_normal((n, len(np.atleast_1d(density))))
+    steps[0] = 0.0
+    return np.cumsum(steps, axis=0)
+
+
+def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.random.Generator) -> tuple[VoStream, np.ndarray]:
+    """VO poses at the instants of ``kin`` (its first instant defines V). Returns the stream and
+    the true ``T_WV`` (4x4). All draws have fixed shapes (same seed, same bytes)."""
+    n = len(kin.t_s)
+    dt = 1.0 / cfg.rate_hz
+    R_WC, p_WC = camera_poses_W(kin, T_BC)
+    R_WV, p_WV = R_WC[0], p_WC[0]
+    R_VC = np.einsum("ji,njk->nik", R_WV, R_WC)
+    p_VC = (p_WC - p_WV) @ R_WV  # R_WVᵀ (p_WC − p_WV), row-wise
+
+    att_drift = _random_walk(n, dt, np.radians(cfg.att_drift_C_deg_sqrt_s), rng)
+    att_white = np.radians(cfg.att_white_C_deg) * rng.standard_normal((n, 3))
+    log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), rng)[:, 0]
+    pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
+    pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
+
+    R_err = Rotation.from_rotvec(att_drift) * Rotation.from_rotvec(att_white)
+    R_VC_meas = R_VC @ R_err.as_matrix()
+    increments = np.diff(p_VC, axis=0, prepend=p_VC[:1])
+    p_scaled = np.cumsum(np.exp(log_scale)[:, None] * increments, axis=0) + p_VC[0]
+    p_meas = p_scaled + pos_drift + np.einsum("nij,nj->ni", R_VC, pos_white_C)
+
+    stream = VoStream(
+        t_s=kin.t_s,
+        p_VC=p_meas / cfg.scale_truth,
+        q_VC=rots_to_quats_wxyz(R_VC_meas),
+        segment=np.zeros(n, dtype=int),
+        t_arrival_s=kin.t_s + cfg.latency_s,
+    )
+    T_WV = np.eye(4)
+    T_WV[:3, :3], T_WV[:3, 3] = R_WV, p_WV
+    return stream, T_WV
+
+
+def vo_body_poses_W(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """The VO's body pose in W with the TRUE scale and ``T_WV`` (``meta``): ``R_WB`` (N, 3, 3),
+    ``p_WB`` (N, 3), via ``T_WB = T_WV S(λ) T_VC T_BC⁻¹`` (DESIGN.md 3.4)."""
+    lam = float(dataset.meta["scale_truth"])
+    T_WV = np.asarray(dataset.meta["T_WV_truth"], dtype=float)
+    T_CB = pose_inv(np.asarray(dataset.calib.T_BC, dtype=float))
+    R_VC = quats_to_rots_wxyz(dataset.vo.q_VC)
+    R_WC = T_WV[:3, :3] @ R_VC
+    p_WC = (lam * dataset.vo.p_VC) @ T_WV[:3, :3].T + T_WV[:3, 3]
+    R_WB = R_WC @ T_CB[:3, :3]
+    p_WB = p_WC + np.einsum("nij,j->ni", R_WC, T_CB[:3, 3])
+    return R_WB, p_WB
+
+
+def vo_alone_rmse(dataset: Dataset) -> dict[str, float]:
+    """Per-axis RMSE of VO alone (true λ and T_WV) against truth over the flight after take-off
+    (``meta['phases']['flight']``): keys x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg. Attitude
+    errors are wrapped differences of ZYX Euler angles of the body (as the paper's Table 2)."""
+    t0, t1 = dataset.meta["phases"]["flight"]
+    R_WB, p_WB = vo_body_poses_W(dataset)
+    t_vo = dataset.vo.t_s
+    keep = (t_vo >= t0) & (t_vo <= t1)
+    idx = np.searchsorted(dataset.truth.t_s, t_vo[keep])
+    idx = np.clip(idx, 0, len(dataset.truth.t_s) - 1)
+    p_err = p_WB[keep] - dataset.truth.p_WB[idx]
+    rpy_true = rots_to_rpy(quats_to_rots_wxyz(dataset.truth.q_WB[idx]))
+    rpy_err = wrap_angle(rots_to_rpy(R_WB[keep]) - rpy_true)
+    rms_p = np.sqrt(np.mean(p_err**2, axis=0))
+    rms_a = np.degrees(np.sqrt(np.mean(rpy_err**2, axis=0)))
+    return {
+        "x_m": float(rms_p[0]),
+        "y_m": float(rms_p[1]),
+        "z_m": float(rms_p[2]),
+        "roll_deg": float(rms_a[0]),
+        "pitch_deg": float(rms_a[1]),
+        "yaw_deg": float(rms_a[2]),
+    }
