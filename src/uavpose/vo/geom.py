@@ -1,0 +1,124 @@
+"""Small multi-view geometry for the VO: projection, triangulation, parallax, motion-only pose
+optimisation (ORB-SLAM's PoseOptimization: Huber IRLS with chi-square outlier rounds).
+
+Poses here are ``T_CW``: world (V) to camera, so ``p_C = R_CW p_W + t_CW``. Pixels are ideal
+(undistorted) pixels with the pinhole K. Everything is vectorised numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import so3_exp, skew
+
+CHI2_2DOF = 5.991  # 95 % quantile, 2 degrees of freedom (ORB-SLAM's reprojection gate)
+CHI2_1DOF = 3.841
+
+
+def transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to points (N,3)."""
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def project_K(K: np.ndarray, p_C: np.ndarray) -> np.ndarray:
+    """Pinhole projection of camera points (N,3) to ideal pixels (N,2)."""
+    z = p_C[:, 2]
+    return np.column_stack([K[0, 0] * p_C[:, 0] / z + K[0, 2], K[1, 1] * p_C[:, 1] / z + K[1, 2]])
+
+
+def triangulate(T1_CW: np.ndarray, T2_CW: np.ndarray, K: np.ndarray, xy1: np.ndarray, xy2: np.ndarray) -> np.ndarray:
+    """Linear (DLT) triangulation of matched ideal pixels; returns points in W (N,3)."""
+    P1 = K @ T1_CW[:3, :]
+    P2 = K @ T2_CW[:3, :]
+    A = np.empty((len(xy1), 4, 4))
+    A[:, 0] = xy1[:, :1] * P1[2] - P1[0]
+    A[:, 1] = xy1[:, 1:2] * P1[2] - P1[1]
+    A[:, 2] = xy2[:, :1] * P2[2] - P2[0]
+    A[:, 3] = xy2[:, 1:2] * P2[2] - P2[1]
+    _, _, vt = np.linalg.svd(A)
+    X = vt[:, -1, :]
+    w = X[:, 3:4]
+    w = np.where(np.abs(w) < 1e-12, 1e-12, w)
+    return X[:, :3] / w
+
+
+def parallax_cos(p_W: np.ndarray, c1_W: np.ndarray, c2_W: np.ndarray) -> np.ndarray:
+    """Cosine of the angle between the rays from two camera centres to each point."""
+    a = p_W - c1_W
+    b = p_W - c2_W
+    return np.sum(a * b, axis=1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+
+
+def camera_centre(T_CW: np.ndarray) -> np.ndarray:
+    return -T_CW[:3, :3].T @ T_CW[:3, 3]
+
+
+def se3_left_update(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """``Exp(xi) T`` with xi = [rho, phi] (translation then rotation), first-order translation part."""
+    out = np.eye(4)
+    dR = so3_exp(xi[3:])
+    out[:3, :3] = dR @ T[:3, :3]
+    out[:3, 3] = dR @ T[:3, 3] + xi[:3]
+    return out
+
+
+def reprojection_chi2(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, xy: np.ndarray, inv_sigma2: np.ndarray) -> np.ndarray:
+    p_C = transform(T_CW, p_W)
+    bad = p_C[:, 2] <= 1e-9
+    p_C[bad, 2] = 1e-9
+    e = project_K(K, p_C) - xy
+    chi2 = np.sum(e * e, axis=1) * inv_sigma2
+    chi2[bad] = np.inf
+    return chi2
+
+
+def _pose_step(T: np.ndarray, K: np.ndarray, p_W: np.ndarray, xy: np.ndarray, w: np.ndarray, huber2: float) -> np.ndarray:
+    p_C = transform(T, p_W)
+    z = np.maximum(p_C[:, 2], 1e-6)
+    fx, fy = K[0, 0], K[1, 1]
+    e = np.column_stack([fx * p_C[:, 0] / z + K[0, 2], fy * p_C[:, 1] / z + K[1, 2]]) - xy
+    chi2 = np.sum(e * e, axis=1) * w
+    rw = np.where(chi2 <= huber2, 1.0, np.sqrt(huber2 / np.maximum(chi2, 1e-300))) * w
+    Jp = np.zeros((len(z), 2, 3))
+    Jp[:, 0, 0] = fx / z
+    Jp[:, 0, 2] = -fx * p_C[:, 0] / z**2
+    Jp[:, 1, 1] = fy / z
+    Jp[:, 1, 2] = -fy * p_C[:, 1] / z**2
+    J = np.empty((len(z), 2, 6))
+    J[:, :, :3] = Jp
+    J[:, :, 3:] = -Jp @ skew_batch(p_C)
+    H = np.einsum("nij,nik,n->jk", J, J, rw)
+    g = np.einsum("nij,ni,n->j", J, e, rw)
+    return -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+
+
+def skew_batch(a: np.ndarray) -> np.ndarray:
+    s = np.zeros((len(a), 3, 3))
+    s[:, 0, 1], s[:, 0, 2] = -a[:, 2], a[:, 1]
+    s[:, 1, 0], s[:, 1, 2] = a[:, 2], -a[:, 0]
+    s[:, 2, 0], s[:, 2, 1] = -a[:, 1], a[:, 0]
+    return s
+
+
+def optimize_pose(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, xy: np.ndarray, inv_sigma2: np.ndarray,
+                  rounds: int = 4, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Motion-only BA: Huber Gauss-Newton in rounds; after each round matches with chi2 > 5.991 are
+    outliers for the next (ORB-SLAM Optimizer::PoseOptimization). Returns (T_CW, inlier mask)."""
+    T = T_CW.copy()
+    inl = np.ones(len(p_W), bool)
+    if len(p_W) < 6:
+        return T, np.zeros(len(p_W), bool)
+    for r in range(rounds):
+        if inl.sum() < 6:
+            break
+        for _ in range(iterations):
+            dx = _pose_step(T, K, p_W[inl], xy[inl], inv_sigma2[inl], CHI2_2DOF if r < rounds - 1 else 1e18)
+            T = se3_left_update(T, dx)
+            if np.abs(dx).max() < 1e-7:
+                break
+        inl = reprojection_chi2(T, K, p_W, xy, inv_sigma2) <= CHI2_2DOF
+    return T, inl
+
+
+__all__ = ["transform", "project_K", "triangulate", "parallax_cos", "camera_centre", "optimize_pose",
+           "reprojection_chi2", "se3_left_update", "skew", "CHI2_2DOF", "CHI2_1DOF"]

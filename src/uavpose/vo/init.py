@@ -1,0 +1,160 @@
+"""Two-view map initialization (ORB-SLAM's Initializer): homography or fundamental matrix chosen by
+R_H = S_H / (S_H + S_F) > 0.45, motion recovered from the chosen model, points triangulated with
+parallax and reprojection checks; refused when no motion hypothesis is clearly the best or the
+parallax is too small (so still or rotation-only views do not start a map)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .config import VoConfig
+from .features import Features
+from .geom import CHI2_1DOF, CHI2_2DOF, parallax_cos, project_K, transform, triangulate
+from .matching import match_ratio
+
+
+@dataclass
+class TwoViewResult:
+    T21: np.ndarray  # pose of view 1 in view 2's camera frame... i.e. T_C2C1 (|t| = 1)
+    idx1: np.ndarray  # keypoint indices in view 1 of the triangulated points
+    idx2: np.ndarray  # keypoint indices in view 2
+    p_C1: np.ndarray  # (N,3) triangulated points in view 1's frame
+    model: str  # "H" or "F"
+    r_h: float
+    parallax_deg: float
+
+
+def _score_h(H: np.ndarray, x1: np.ndarray, x2: np.ndarray, inv_s2: np.ndarray) -> tuple[float, np.ndarray]:
+    def transfer(A, a, b):
+        h = np.column_stack([a, np.ones(len(a))]) @ A.T
+        p = h[:, :2] / h[:, 2:3]
+        return np.sum((p - b) ** 2, axis=1) * inv_s2
+
+    try:
+        Hinv = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return 0.0, np.zeros(len(x1), bool)
+    c1 = transfer(H, x1, x2)
+    c2 = transfer(Hinv, x2, x1)
+    ok = (c1 < CHI2_2DOF) & (c2 < CHI2_2DOF)
+    s = np.where(c1 < CHI2_2DOF, CHI2_2DOF - c1, 0).sum() + np.where(c2 < CHI2_2DOF, CHI2_2DOF - c2, 0).sum()
+    return float(s), ok
+
+
+def _score_f(F: np.ndarray, x1: np.ndarray, x2: np.ndarray, inv_s2: np.ndarray) -> tuple[float, np.ndarray]:
+    h1 = np.column_stack([x1, np.ones(len(x1))])
+    h2 = np.column_stack([x2, np.ones(len(x2))])
+    l2 = h1 @ F.T
+    l1 = h2 @ F
+    num = np.sum(h2 * l2, axis=1)
+    c2 = num**2 / np.maximum(l2[:, 0] ** 2 + l2[:, 1] ** 2, 1e-300) * inv_s2
+    c1 = num**2 / np.maximum(l1[:, 0] ** 2 + l1[:, 1] ** 2, 1e-300) * inv_s2
+    ok = (c1 < CHI2_1DOF) & (c2 < CHI2_1DOF)
+    s = np.where(c1 < CHI2_1DOF, CHI2_2DOF - c1, 0).sum() + np.where(c2 < CHI2_1DOF, CHI2_2DOF - c2, 0).sum()
+    return float(s), ok
+
+
+def _check_rt(R: np.ndarray, t: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: np.ndarray, inv_s2: np.ndarray):
+    """Triangulate under motion (R, t) = T_C2C1 (ORB-SLAM CheckRT).
+
+    Returns (good, triangulated, points in C1, cos parallax): *good* passes the reprojection check
+    (4 sigma^2) in both views and lies in front of both unless its parallax is tiny; *triangulated*
+    is good with a usable parallax (cos < 0.99998)."""
+    T1 = np.eye(4)
+    T2 = np.eye(4)
+    T2[:3, :3], T2[:3, 3] = R, t
+    p1 = triangulate(T1, T2, K, x1, x2)
+    finite = np.isfinite(p1).all(axis=1)
+    p1[~finite] = 0.0
+    p2 = transform(T2, p1)
+    cosp = parallax_cos(p1, np.zeros(3), -R.T @ t)
+    wide = cosp < 0.99998
+    front = finite & (((p1[:, 2] > 0) & (p2[:, 2] > 0)) | ~wide)
+    e1 = np.full(len(x1), np.inf)
+    e2 = np.full(len(x1), np.inf)
+    z_ok = front & (np.abs(p1[:, 2]) > 1e-9) & (np.abs(p2[:, 2]) > 1e-9)
+    e1[z_ok] = np.sum((project_K(K, p1[z_ok]) - x1[z_ok]) ** 2, axis=1) * inv_s2[z_ok]
+    e2[z_ok] = np.sum((project_K(K, p2[z_ok]) - x2[z_ok]) ** 2, axis=1) * inv_s2[z_ok]
+    good = z_ok & (e1 < 4.0) & (e2 < 4.0)
+    return good, good & wide & (p1[:, 2] > 0) & (p2[:, 2] > 0), p1, cosp
+
+
+def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio: float):
+    """Pick the motion hypothesis with the most good points; refuse ambiguous or low-parallax ones."""
+    results = []
+    for R, t in cands:
+        good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
+        results.append((int(good.sum()), tri, p, cosp, R, t))
+    results.sort(key=lambda r: -r[0])
+    n_good, tri, p, cosp, R, t = results[0]
+    if len(results) > 1 and results[1][0] > clear_ratio * n_good:
+        return None
+    if n_good < max(cfg.init_min_triangulated, 0.9 * n_inliers) or tri.sum() < cfg.init_min_triangulated:
+        return None
+    par = np.degrees(np.arccos(np.clip(np.sort(cosp[tri]), -1.0, 1.0)))  # descending parallax
+    par_deg = float(par[min(50, len(par) - 1)])
+    if par_deg < cfg.init_min_parallax_deg:
+        return None
+    return R, t, tri, p, par_deg
+
+
+def two_view(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig,
+             rng_seed: int = 0) -> tuple[TwoViewResult | None, int]:
+    """Try to start a map from reference view f1 and current view f2 (ideal pixels).
+
+    Returns (result or None, number of two-view matches); few matches tell the caller to replace
+    the reference view (ORB-SLAM restarts its initializer below 100)."""
+    if len(f1) < cfg.init_min_features or len(f2) < cfg.init_min_features:
+        return None, 0
+    i1, i2 = match_ratio(f1.desc, f2.desc, cfg.init_ratio)
+    if len(i1) == 0:
+        return None, 0
+    flow = np.linalg.norm(f1.xy[i1] - f2.xy[i2], axis=1)
+    near = flow <= cfg.init_max_disparity_px
+    i1, i2, flow = i1[near], i2[near], flow[near]
+    n_matches = len(i1)
+    if n_matches < cfg.init_min_matches or np.median(flow) < cfg.init_min_median_flow_px:
+        return None, n_matches
+    res = _two_view_model(f1, f2, K, cfg, i1, i2, rng_seed)
+    return res, n_matches
+
+
+def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1: np.ndarray, i2: np.ndarray,
+                    rng_seed: int) -> TwoViewResult | None:
+    x1, x2 = f1.xy[i1], f2.xy[i2]
+    s2 = (cfg.pixel_sigma * cfg.scale_factor ** f2.octave[i2]) ** 2
+    inv_s2 = 1.0 / s2
+    cv2.setRNGSeed(rng_seed)
+    th = float(np.sqrt(CHI2_2DOF)) * cfg.pixel_sigma
+    H, _ = cv2.findHomography(x1, x2, cv2.RANSAC, th, maxIters=200)
+    F, _ = cv2.findFundamentalMat(x1, x2, cv2.FM_RANSAC, float(np.sqrt(CHI2_1DOF)) * cfg.pixel_sigma, 0.99, 200)
+    if H is None or F is None or F.shape != (3, 3):
+        return None
+    sh, okh = _score_h(H, x1, x2, inv_s2)
+    sf, okf = _score_f(F, x1, x2, inv_s2)
+    if sh + sf <= 0:
+        return None
+    r_h = sh / (sh + sf)
+    if r_h > cfg.init_rh_threshold:
+        model, ok = "H", okh
+        n, Rs, ts, _ = cv2.decomposeHomographyMat(H, K)
+        cands = [(Rs[k], ts[k].ravel() / max(np.linalg.norm(ts[k]), 1e-12)) for k in range(n)]
+        clear = 0.75
+    else:
+        model, ok = "F", okf
+        E = K.T @ F @ K
+        R1, R2, t = cv2.decomposeEssentialMat(E)
+        t = t.ravel()
+        cands = [(R1, t), (R1, -t), (R2, t), (R2, -t)]
+        clear = 0.7
+    sel = _select(cands, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), clear)
+    if sel is None:
+        return None
+    R, t, keep, p, par_deg = sel
+    T21 = np.eye(4)
+    T21[:3, :3], T21[:3, 3] = R, t
+    sel_i1, sel_i2 = i1[ok][keep], i2[ok][keep]
+    return TwoViewResult(T21, sel_i1, sel_i2, p[keep], model, float(r_h), par_deg)
