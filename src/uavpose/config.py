@@ -87,7 +87,7 @@ class FilterConfig:
     gate_probability: float = 0.999  # chi-square gate of every update [-]
     initial_p_sigma_m: float = 0.01
     initial_v_sigma_m_s: float = 0.01
-    cov_fold_steps: int = 1  # IMU steps folded into one covariance step (DESIGN 3.2)
+    snapshot_period_s: float = 1.0  # full (x, P) kept this often for consistency checks [s]
 
 
 @dataclass(frozen=True)

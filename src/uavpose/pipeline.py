@@ -66,10 +66,15 @@ class Estimator:
     _R_WV_samples: list[np.ndarray] = field(default_factory=list)
     _last_range: tuple[float, float | None] | None = None
     _segment: int | None = None
+    fixed_vo_frame: tuple[float, np.ndarray] | None = None  # (lambda, T_WV) known by calibration
 
     def __post_init__(self) -> None:
         self.kf: Eskf = self.alignment.filter
         self.scale = ScaleEstimator(self.cfg.scale)
+        if self.fixed_vo_frame is not None:  # the paper fixes them by calibration (DESIGN.md 7)
+            lam, T_WV = self.fixed_vo_frame
+            self.scale_value = float(lam)
+            self.anchor = VoAnchor(np.asarray(T_WV)[:3, :3], np.asarray(T_WV)[:3, 3], np.zeros(3), 0)
         for s in ("imu", "range", "vo", "mag"):
             self.counts[s] = StreamCounts()
 
@@ -105,23 +110,24 @@ class Estimator:
             and self.calib.range_min_m <= range_m <= self.calib.range_max_m
             and tilt_cosine(R_WB, T_BR) >= np.cos(self.cfg.scale.max_tilt_rad)
         )
-        h_C = None
-        if valid:
-            h_R = range_m * tilt_cosine(R_WB, T_BR)
-            h_C = h_R + float((R_WB @ (self.calib.T_BC[:3, 3] - T_BR[:3, 3]))[2])
-        self._resolve_frames(t_s, h_C)
-        self._last_range = (t_s, h_C)
         if not valid:
             c.unused += 1
+            self._resolve_frames(t_s, None)
+            self._last_range = (t_s, None)
             return
         if self.use_range_height:
             rec = self.kf.update(*range_height_model(self.kf.x, range_m, T_BR, self.ground_z_m, self.cfg.vision.range_sigma_m), kind="range_height")
-            if rec.accepted:
-                c.used += 1
-            else:
-                c.gated += 1
+            accepted = rec.accepted
         else:
-            c.used += 1  # used for the scale pairs
+            accepted = True
+        c.used += accepted
+        c.gated += not accepted
+        h_C = None
+        if accepted:  # a gated reading (spurious echo) gives no scale height either
+            R_WB = quat_to_rot(self.kf.x.q_WB)
+            h_C = range_m * tilt_cosine(R_WB, T_BR) + float((R_WB @ (self.calib.T_BC[:3, 3] - T_BR[:3, 3]))[2])
+        self._resolve_frames(t_s, h_C)
+        self._last_range = (t_s, h_C)
 
     def _resolve_frames(self, t_s: float, h_C: float | None) -> None:
         """Give the queued scale frames their range height, interpolated between two valid readings."""
@@ -174,7 +180,7 @@ class Estimator:
         if self._late("vo", t_s):
             return
         R_VC = quat_to_rot(np.asarray(q_VC) / np.linalg.norm(q_VC))
-        if self._segment is not None and segment != self._segment:
+        if self._segment is not None and segment != self._segment and self.fixed_vo_frame is None:
             self._new_segment()
         self._segment = segment
         x = self.kf.x
@@ -187,8 +193,9 @@ class Estimator:
                 return
             self.scale_value = self.scale.estimate()[0]
             self.anchor = VoAnchor.at_frame(R_WB, x.p_WB, self.calib.T_BC, p_VC, average_rotation(self._R_WV_samples), segment)
-            self.fusing_since_s = t_s
             self._frames.clear()
+        if self.fusing_since_s is None:
+            self.fusing_since_s = t_s
         p_WC, R_WC = vo_to_world(np.asarray(p_VC, float), R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
         v = self.cfg.vision
         rec = self.kf.update(*visual_pose_model(x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad), kind="visual_pose")
@@ -238,6 +245,7 @@ class RunResult:
     estimator: Estimator
     ins_alone: dict[str, np.ndarray]
     vo_world: dict[str, np.ndarray] | None
+    snapshots: list[tuple[float, np.ndarray, np.ndarray]]  # (t, nominal x (16), P (15x15)) ~1 Hz, for NEES
 
 
 def _ground_height(ds: Dataset, align: AlignmentResult, cfg: Config) -> float:
@@ -254,14 +262,23 @@ def _ground_height(ds: Dataset, align: AlignmentResult, cfg: Config) -> float:
     return float((R_WB @ T_BR[:3, 3])[2] - h)
 
 
-def run_pipeline(ds: Dataset, cfg: Config | None = None, align_window: tuple[float, float] | None = None) -> RunResult:
-    """Align, collect scale pairs, fuse; one output state per IMU sample after alignment."""
+def run_pipeline(
+    ds: Dataset,
+    cfg: Config | None = None,
+    align_window: tuple[float, float] | None = None,
+    fixed_vo_frame: tuple[float, np.ndarray] | None = None,
+) -> RunResult:
+    """Align, collect scale pairs, fuse; one output state per IMU sample after alignment.
+
+    ``fixed_vo_frame`` = (lambda, T_WV) skips the scale phase (a calibrated VO, as the paper's
+    T_WV; also the consistency tests' matched model)."""
     cfg = cfg or Config()
     window = StaticWindow(*align_window) if align_window else find_static_window(ds.imu, cfg)
     incl = ds.calib.mag_inclination_rad
     alignment = fine_alignment(ds.imu, ds.mag, window, cfg, incl, ds.calib.mag_declination_rad)
     est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
-                    use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading)
+                    use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
+                    fixed_vo_frame=fixed_vo_frame)
     kf = est.kf
     imu = ds.imu
     k_start = int(np.searchsorted(imu.t_s, kf.t_s, side="right"))
@@ -271,6 +288,7 @@ def run_pipeline(ds: Dataset, cfg: Config | None = None, align_window: tuple[flo
     out_p = np.empty((n_out, 3)); out_q = np.empty((n_out, 4)); out_v = np.empty((n_out, 3))
     out_ba = np.empty((n_out, 3)); out_bg = np.empty((n_out, 3)); out_sd = np.empty((n_out, 15))
     k = k_start
+    snapshots: list[tuple[float, np.ndarray, np.ndarray]] = []
     for t_ev, kind, idx in events:
         k_end = int(np.searchsorted(imu.t_s, t_ev, side="right"))  # IMU first on ties
         if k_end > k:
@@ -293,6 +311,8 @@ def run_pipeline(ds: Dataset, cfg: Config | None = None, align_window: tuple[flo
                 est.push_mag(t_ev, ds.mag.field_B[idx])
         except FilterError:
             est.counts[("range", "vo", "mag")[kind]].dropped += 1
+        if not snapshots or t_ev - snapshots[-1][0] >= cfg.filter.snapshot_period_s:
+            snapshots.append((t_ev, kf.x.as_vector(), kf.P.copy()))
     if k < len(imu):
         o = est.push_imu_batch(imu.t_s[k:], imu.gyro_rad_s[k:], imu.acc_m_s2[k:])
         sl = slice(k - k_start, None)
@@ -302,7 +322,7 @@ def run_pipeline(ds: Dataset, cfg: Config | None = None, align_window: tuple[flo
     t_out = imu.t_s[k_start:]
     gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
     return RunResult(t_out, out_p, out_q, out_v, out_ba, out_bg, out_sd, gaps, window, est, ins_alone,
-                     _vo_world(ds, est))
+                     _vo_world(ds, est), snapshots)
 
 
 def _measurement_events(ds: Dataset, t_from: float) -> list[tuple[float, int, int]]:
