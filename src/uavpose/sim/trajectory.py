@@ -155,6 +155,6 @@ def circle(
     p = radius_m * np.stack([cph, sph, zero], axis=1)
     v = speed_m_s * np.stack([-sph, cph, zero], axis=1)
     a = -speed_m_s * rate * np.stack([cph, sph, zero], axis=1)
-    r = Rotation.from_euler("z", ph + np.pi / 2.0).as_matrix()
+    r = Rotation.from_euler("z", (ph + np.pi / 2.0)[:, None]).as_matrix()
     w = np.stack([zero, zero, np.full_like(t, rate)], axis=1)
     return motion_dataset(Kinematics(t, p, v, a, r, w), "circle", gravity_m_s2)
