@@ -121,7 +121,10 @@ def read_asl(path: str | Path, images: bool = True, camchain: str | Path | None 
     body = _yaml_if(mav0 / "body.yaml")
     name = str(body.get("name") or mav0.parent.name or "dataset")
     meta = {"source": str(mav0), "format": "asl", "simulated": bool(sim), "simulated_streams": sorted(sim)}
-    return build_dataset(s, calib, name, meta, source=str(mav0))
+    firsts = s.first_stamps()
+    t0 = body.get("t0_ns")  # the writer's epoch, kept when it is not after the first stamp
+    t0 = int(t0) if isinstance(t0, int) and (not firsts or t0 <= min(firsts)) else None
+    return build_dataset(s, calib, name, meta, t0_ns=t0, source=str(mav0))
 
 
 def _yaml_if(path: Path) -> dict:

@@ -83,7 +83,7 @@ def write_mav0(ds: Dataset, mav0: Path) -> None:
         (gt / "sensor.yaml").write_text(sensor_yaml("visual-inertial", "ground truth (uavpose)", np.eye(4),
                                                     {}, "truth" in sim))
     name = str(ds.name).replace("\n", " ")
-    (mav0 / "body.yaml").write_text(f"comment: uavpose dataset\nname: {_yaml_str(name)}\n")
+    (mav0 / "body.yaml").write_text(f"comment: uavpose dataset\nname: {_yaml_str(name)}\nt0_ns: {int(ds.t0_ns)}\n")
 
 
 def _yaml_str(s: str) -> str:

@@ -49,13 +49,16 @@ class ReadReport:
     backwards: int = 0
     gaps: int = 0
     first_problem: str = ""
+    row_word: str = "line"  # what a row is called in messages: "line" (text) or "message" (bags)
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        del d["row_word"]
+        return d
 
     def note(self, line_no: int, problem: str) -> None:
         if not self.first_problem:
-            self.first_problem = f"line {line_no}: {problem}"
+            self.first_problem = f"{self.row_word} {line_no}: {problem}"
 
 
 @dataclass
