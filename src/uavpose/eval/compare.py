@@ -15,7 +15,7 @@ from ..errors import InputError
 from .alignment import align as align_fn
 from .association import associate_trajectories
 from .metrics import ate, rpe
-from .table2 import format_table2, table2_blocks
+from .table2 import format_table2, paired_blocks
 from .trajectory import Trajectory, as_trajectory, read_tum
 
 
@@ -60,7 +60,7 @@ def compare(
                 "alignment": alignment.to_dict(),
                 "ate": ate(aligned, gt_a),
                 "rpe": rpe(aligned, gt_a, rpe_delta, rpe_unit),
-                "table2": table2_blocks(aligned, gt_a, max_gap_s=0.0),
+                "table2": paired_blocks(aligned, gt_a),
             }
         )
     return {"align": align, "max_gap_s": max_gap_s, "rpe_delta": rpe_delta, "rpe_unit": rpe_unit, "rows": rows}

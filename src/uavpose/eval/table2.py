@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..geometry import rots_to_rpy, wrap_angle
 from .association import associate_trajectories
 from .trajectory import Trajectory
@@ -53,23 +54,29 @@ PAPER_FOOTNOTE = (
 
 def axis_errors(est: Trajectory, gt: Trajectory) -> dict[str, np.ndarray]:
     """Per-axis errors ``est − gt`` of two associated trajectories: m for x, y, z; deg for r, p, y."""
+    if len(est) != len(gt) or len(est) == 0:
+        raise InputError(f"table2: trajectories must be associated first ({len(est)} vs {len(gt)} poses)")
     dp = est.p - gt.p
     datt = np.degrees(wrap_angle(rots_to_rpy(est.rotations()) - rots_to_rpy(gt.rotations())))
     cols = np.column_stack([dp, datt])
     return {ax: cols[:, k] for k, ax in enumerate(AXES)}
 
 
-def table2_blocks(est: Trajectory, gt: Trajectory, max_gap_s: float = 0.01) -> dict[str, dict[str, float]]:
-    """``{"x": {"max", "std", "rmse"}, ..., "yaw": {...}}`` on samples associated within max_gap_s."""
-    est_a, gt_a = associate_trajectories(est, gt, max_gap_s)
+def paired_blocks(est: Trajectory, gt: Trajectory) -> dict[str, dict[str, float]]:
+    """Table 2 blocks of two trajectories already associated pose by pose (equal length)."""
     out = {}
-    for ax, e in axis_errors(est_a, gt_a).items():
+    for ax, e in axis_errors(est, gt).items():
         out[ax] = {
             "max": float(np.max(np.abs(e))),
             "std": float(np.std(e)),
             "rmse": float(np.sqrt(np.mean(e**2))),
         }
     return out
+
+
+def table2_blocks(est: Trajectory, gt: Trajectory, max_gap_s: float = 0.01) -> dict[str, dict[str, float]]:
+    """``{"x": {"max", "std", "rmse"}, ..., "yaw": {...}}`` on samples associated within max_gap_s."""
+    return paired_blocks(*associate_trajectories(est, gt, max_gap_s))
 
 
 def _cell(blocks: dict, ax: str, stat: str, mark: str = "") -> str:
