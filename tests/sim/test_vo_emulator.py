@@ -1,0 +1,95 @@
+"""VO emulator: frame V, scale, latency, error sizes against the paper's ORB-SLAM row (DESIGN.md 12)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from uavpose.geometry import pose_inv
+from uavpose.sim.config import noise_free
+from uavpose.sim.scenarios import default_config, simulate
+from uavpose.sim.trajectory import quats_to_rots_wxyz
+from uavpose.sim.vo_emulator import vo_alone_rmse, vo_body_poses_W
+
+PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.799, "yaw_deg": 3.384}
+
+
+def _true_T_VC(d):
+    idx = np.searchsorted(d.truth.t_s, d.vo.t_s)
+    R_WB = quats_to_rots_wxyz(d.truth.q_WB[idx])
+    T_BC = d.calib.T_BC
+    R_WC = R_WB @ T_BC[:3, :3]
+    p_WC = d.truth.p_WB[idx] + R_WB @ T_BC[:3, 3]
+    T_VW = pose_inv(np.asarray(d.meta["T_WV_truth"]))
+    return T_VW[:3, :3] @ R_WC, p_WC @ T_VW[:3, :3].T + T_VW[:3, 3]
+
+
+def _only(cfg, **vo):
+    clean = noise_free(cfg)
+    return dataclasses.replace(clean, vo=dataclasses.replace(clean.vo, **vo))
+
+
+class TestNoiseFree:
+    def test_poses_are_the_true_camera_in_V_over_lambda(self, paper0_clean):
+        d = paper0_clean
+        R_VC, p_VC_m = _true_T_VC(d)
+        np.testing.assert_allclose(quats_to_rots_wxyz(d.vo.q_VC), R_VC, atol=1e-12)
+        np.testing.assert_allclose(d.vo.p_VC, p_VC_m / 18.265, atol=1e-12)
+        np.testing.assert_allclose(d.vo.p_VC[0], 0.0, atol=1e-15)
+        np.testing.assert_allclose(quats_to_rots_wxyz(d.vo.q_VC[:1])[0], np.eye(3), atol=1e-12)
+        assert (d.vo.segment == 0).all()
+
+    def test_vo_alone_error_is_zero(self, paper0_clean):
+        r = vo_alone_rmse(paper0_clean)
+        assert max(r.values()) < 1e-9
+
+    def test_T_WV_is_the_camera_at_the_first_frame(self, paper0_clean):
+        d = paper0_clean
+        R_WB, p_WB = vo_body_poses_W(d)
+        k = np.searchsorted(d.truth.t_s, d.vo.t_s[0])
+        np.testing.assert_allclose(p_WB[0], d.truth.p_WB[k], atol=1e-12)
+
+
+class TestErrorModel:
+    cfg = default_config("paper-outdoor")
+
+    def test_white_position_noise_is_in_C_and_largest_along_the_optical_axis(self):
+        d = simulate("paper-outdoor", 2, _only(self.cfg, pos_white_C_m=self.cfg.vo.pos_white_C_m))
+        R_VC, p_VC_m = _true_T_VC(d)
+        err_C = np.einsum("nji,nj->ni", R_VC, d.vo.p_VC * 18.265 - p_VC_m)
+        np.testing.assert_allclose(err_C.std(axis=0), self.cfg.vo.pos_white_C_m, rtol=0.05)
+        assert err_C.std(axis=0)[2] > 2.0 * err_C.std(axis=0)[0]
+        # attitude untouched: position error is not coupled to attitude error
+        np.testing.assert_allclose(quats_to_rots_wxyz(d.vo.q_VC), R_VC, atol=1e-12)
+
+    def test_attitude_noise_leaves_position_exact(self):
+        d = simulate("paper-outdoor", 2, _only(self.cfg, att_white_C_deg=(3.0, 3.0, 3.0), att_drift_C_deg_sqrt_s=(0.2, 0.2, 0.2)))
+        _, p_VC_m = _true_T_VC(d)
+        np.testing.assert_allclose(d.vo.p_VC * 18.265, p_VC_m, atol=1e-9)
+        r = vo_alone_rmse(d)
+        assert r["x_m"] < 0.01 and r["yaw_deg"] > 1.0  # lever arm only
+
+    def test_scale_drift_acts_on_increments(self):
+        d = simulate("paper-outdoor", 4, _only(self.cfg, log_scale_drift_sqrt_s=0.002))
+        _, p_VC_m = _true_T_VC(d)
+        ratio = np.linalg.norm(d.vo.p_VC * 18.265, axis=1)[1:] / np.linalg.norm(p_VC_m, axis=1)[1:]
+        assert abs(ratio[:25] - 1.0).max() < 0.01  # close to 1 at the start
+        assert abs(ratio[-1] - 1.0) > 1e-4
+
+    def test_latency(self, paper0):
+        np.testing.assert_allclose(paper0.vo.t_arrival_s, paper0.vo.t_s + self.cfg.vo.latency_s)
+
+    def test_start_at_zero_option(self):
+        cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, start="zero"))
+        d = simulate("paper-outdoor", 0, cfg)
+        assert d.vo.t_s[0] == 0.0 and d.meta["vo_start_s"] == 0.0
+
+
+def test_vo_alone_rmse_matches_the_papers_orb_slam_row_over_10_seeds():
+    rows = [vo_alone_rmse(simulate("paper-outdoor", s)) for s in range(10)]
+    for key, paper in PAPER_ORB_SLAM.items():
+        mean = float(np.mean([r[key] for r in rows]))
+        assert mean == pytest.approx(paper, rel=0.25), (key, mean, paper)
+    assert np.mean([r["x_m"] for r in rows]) < np.mean([r["y_m"] for r in rows])
