@@ -123,7 +123,11 @@ def _lines(path: Path) -> list[str]:
 
 
 def _looks_like_header(text: str) -> bool:
-    return any(c.isalpha() for c in text) and not text.lower().lstrip("+-").startswith(("nan", "inf"))
+    try:
+        float(text)
+        return False
+    except ValueError:
+        return any(c.isalpha() for c in text)
 
 
 def read_table(path: str | Path, ncols: int | tuple[int, ...] | None, sep: str | None = ",",

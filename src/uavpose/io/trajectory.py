@@ -71,7 +71,9 @@ class Trajectory:
             if a.shape != (n, width) or not np.isfinite(a).all():
                 raise InputError(f"trajectory.{name}: expected finite ({n}, {width}), got {a.shape}")
             object.__setattr__(self, name, a)
-        object.__setattr__(self, "q_wxyz", self.q_wxyz / np.linalg.norm(self.q_wxyz, axis=1)[:, None])
+        norms = np.linalg.norm(self.q_wxyz, axis=1)
+        if (np.abs(norms - 1.0) > 1e-12).any():  # unit ones are kept bit for bit (exact round trips)
+            object.__setattr__(self, "q_wxyz", self.q_wxyz / norms[:, None])
 
     def __len__(self) -> int:
         return len(self.t_s)
