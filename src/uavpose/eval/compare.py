@@ -16,12 +16,12 @@ from .alignment import align as align_fn
 from .association import associate_trajectories
 from .metrics import ate, rpe
 from .table2 import format_table2, paired_blocks
-from .trajectory import Trajectory, as_trajectory, read_tum
+from .trajectory import Trajectory, as_trajectory, load_trajectory
 
 
 def _load(item: Any) -> tuple[Trajectory, str | None]:
     if isinstance(item, (str, Path)):
-        return read_tum(item), Path(item).stem
+        return load_trajectory(item), Path(item).stem
     return as_trajectory(item), None
 
 
@@ -39,7 +39,7 @@ def compare(
 
     Each row: ``label``, ``n_poses``, ``n_matched``, ``alignment`` (R, t, s), ``ate`` (trans [m],
     rot_deg), ``rpe`` (trans [m], rot_deg; pairs ``rpe_delta`` ``rpe_unit`` apart, from the
-    estimate, consecutive), ``table2`` blocks. Paths are read as TUM files.
+    estimate, consecutive), ``table2`` blocks. Paths are read by ``load_trajectory`` (any format).
     """
     if not est_paths_or_trajs:
         raise InputError("compare: no estimate given")

@@ -36,7 +36,7 @@ from .run_files import (
     table2_rows,
 )
 from .table2 import PAPER_TABLE2, TABLE_AXES, STATS, axis_errors, format_table2, table2_blocks
-from .trajectory import Trajectory, read_tum
+from .trajectory import Trajectory, load_trajectory
 
 TEMPLATES = Path(__file__).parent / "templates"
 DEFAULT_GATE_PROBABILITY = 0.999  # DESIGN.md 3.3, used when config.yaml does not say
@@ -203,12 +203,12 @@ def build_context(run_dir: str | Path) -> dict:
     run_dir = Path(run_dir)
     states = _optional_csv(run_dir, "states.csv", ("t",))
     if (run_dir / "trajectory.tum").exists():
-        est = read_tum(run_dir / "trajectory.tum")
+        est = load_trajectory(run_dir / "trajectory.tum")
     elif states is not None:
         est = _states_trajectory(states)
     else:
         raise InputError(f"{run_dir}: neither trajectory.tum nor states.csv found")
-    gt = read_tum(run_dir / "groundtruth.tum") if (run_dir / "groundtruth.tum").exists() else None
+    gt = load_trajectory(run_dir / "groundtruth.tum") if (run_dir / "groundtruth.tum").exists() else None
     metrics = read_json(run_dir / "metrics.json") if (run_dir / "metrics.json").exists() else None
     config_path = run_dir / "config.yaml"
     config_text = config_path.read_text() if config_path.exists() else None

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import quat_xyzw_to_wxyz, quats_to_rots, rots_to_quats
+from ..io.trajectory import read_trajectory
 
 
 def _frozen(a: np.ndarray, name: str, shape_tail: tuple[int, ...], n: int | None) -> np.ndarray:
@@ -83,13 +84,26 @@ def from_rotations(t_s: np.ndarray, p: np.ndarray, r: np.ndarray) -> Trajectory:
 
 
 def as_trajectory(obj: Any) -> Trajectory:
-    """``obj`` as a :class:`Trajectory`: itself, or any object with ``t_s``, ``p``, ``q_wxyz``."""
+    """``obj`` as a :class:`Trajectory`: itself, or any object with ``t_s``, ``p``, ``q_wxyz``.
+
+    An object with an epoch ``t0_ns`` (``uavpose.io.trajectory.Trajectory``, whose ``t_s`` count
+    from each file's own first stamp) gets absolute seconds ``t0_ns/1e9 + t_s``, so two files
+    on the same clock associate correctly.
+    """
     if isinstance(obj, Trajectory):
         return obj
     try:
-        return Trajectory(obj.t_s, obj.p, obj.q_wxyz)
+        t0_ns = getattr(obj, "t0_ns", None)
+        t_s = np.asarray(obj.t_s, dtype=float) + (t0_ns / 1e9 if t0_ns is not None else 0.0)
+        return Trajectory(t_s, obj.p, obj.q_wxyz)
     except AttributeError as e:
         raise InputError(f"not a trajectory (needs t_s, p, q_wxyz): {type(obj).__name__}") from e
+
+
+def load_trajectory(path: str | Path) -> Trajectory:
+    """Read any format ``uavpose.io.trajectory.read_trajectory`` knows (TUM, ORB-SLAM3, KITTI,
+    EuRoC csv), stamps in absolute seconds of the file's clock."""
+    return as_trajectory(read_trajectory(path))
 
 
 def quats_mul(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
