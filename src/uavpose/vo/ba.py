@@ -4,6 +4,9 @@ Unknowns: the free keyframe poses (rotation increment phi with R = Exp(phi) R0, 
 points. Residuals: reprojection errors in ideal pixels divided by the keypoint's level sigma,
 Huber loss. The Jacobian is analytic and sparse (each residual pair touches one pose and one
 point); ``jacobian_sparsity`` gives the same structure for finite-difference checks.
+Two solvers of the same problem: ``solve`` (least_squares, trust region + LSMR) and
+``solve_schur`` (Levenberg-Marquardt with the points eliminated, the default: about 10x faster at
+equal accuracy, see tests/vo/test_ba.py).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse import coo_matrix, csr_matrix, diags
 
 from ..geometry import right_jacobian, so3_exp
 from .geom import skew_batch
@@ -123,3 +126,92 @@ def solve(prob: BaProblem, huber: float, max_nfev: int, lsmr_maxiter: int = 40) 
     T[:, :3, 3] = t
     r = residuals(res.x, prob).reshape(-1, 2)
     return T, pts, np.sum(r * r, axis=1)
+
+
+def _huber_weights(r: np.ndarray, huber: float) -> np.ndarray:
+    """IRLS weight per observation (both residuals of a pair share it) for the Huber loss."""
+    e = np.sqrt(np.sum(r.reshape(-1, 2) ** 2, axis=1))
+    return np.where(e <= huber, 1.0, huber / np.maximum(e, 1e-300))
+
+
+def _robust_cost(r: np.ndarray, huber: float) -> float:
+    e2 = np.sum(r.reshape(-1, 2) ** 2, axis=1)
+    e = np.sqrt(e2)
+    return float(np.where(e <= huber, e2, 2 * huber * e - huber**2).sum())
+
+
+def solve_schur(prob: BaProblem, huber: float, max_iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same problem by Levenberg-Marquardt on the normal equations with the points eliminated
+    (Schur complement, as g2o does for ORB-SLAM), Huber by IRLS. Much faster than the generic
+    trust-region solver; ``solve`` is its oracle in the tests. Returns like ``solve``."""
+
+    x = initial_vector(prob)
+    nc = 6 * int((~prob.fixed).sum())
+    r = residuals(x, prob)
+    cost = _robust_cost(r, huber)
+    lam = 1e-4
+    for _ in range(max_iterations):
+        J = jacobian(x, prob)
+        w = np.repeat(_huber_weights(r, huber), 2)
+        JtW = (J.T @ diags(w)).tocsr()
+        H = (JtW @ J).tocsr()
+        g = JtW @ r
+        improved = False
+        for _ in range(6):
+            Hd = H + diags(lam * H.diagonal() + 1e-12)
+            Hpp = Hd[:nc, :nc].toarray()
+            Hpl = Hd[:nc, nc:]
+            n_pts = (H.shape[0] - nc) // 3
+            try:
+                inv3 = np.linalg.inv(_block_diag3(Hd[nc:, nc:], n_pts))
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            Hll_inv = _sparse_block3(inv3)
+            gp, gl = g[:nc], g[nc:]
+            if nc:
+                S = Hpp - (Hpl @ Hll_inv @ Hpl.T).toarray()
+                rhs = -(gp - Hpl @ (Hll_inv @ gl))
+                try:
+                    dp = np.linalg.solve(S, rhs)
+                except np.linalg.LinAlgError:
+                    lam *= 10
+                    continue
+                dl = Hll_inv @ (-gl - Hpl.T @ dp)
+            else:
+                dp = np.zeros(0)
+                dl = Hll_inv @ (-gl)
+            x_new = x + np.concatenate([dp, dl])
+            r_new = residuals(x_new, prob)
+            cost_new = _robust_cost(r_new, huber)
+            if cost_new < cost:
+                small = cost - cost_new < 1e-4 * cost
+                x, r, cost = x_new, r_new, cost_new
+                lam = max(lam / 3, 1e-7)
+                improved = True
+                break
+            lam *= 10
+        if not improved or small:
+            break
+    R, t, pts, _ = _unpack(prob, x)
+    T = prob.T_CW.copy()
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
+    rr = r.reshape(-1, 2)
+    return T, pts, np.sum(rr * rr, axis=1)
+
+
+def _block_diag3(Hll: csr_matrix, n: int) -> np.ndarray:
+    """The 3x3 diagonal blocks of a block-diagonal sparse matrix, (n,3,3)."""
+    coo = Hll.tocoo()
+    out = np.zeros((n, 3, 3))
+    same = (coo.row // 3) == (coo.col // 3)
+    out[coo.row[same] // 3, coo.row[same] % 3, coo.col[same] % 3] = coo.data[same]
+    return out
+
+
+def _sparse_block3(b: np.ndarray) -> csr_matrix:
+    n = len(b)
+    rows = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
+    cols = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
+    return coo_matrix((b.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n)).tocsr()

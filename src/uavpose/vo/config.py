@@ -47,12 +47,16 @@ class VoConfig:
     kf_min_tracked_for_new: int = 50  # also a keyframe when fewer points than this are tracked [-]
     triangulation_neighbours: int = 3  # previous keyframes searched for new points [-]
     triangulation_min_parallax_deg: float = 1.0  # new points need this parallax [deg]
+    fuse_radius_px: float = 4.0  # window when projecting a new keyframe's points into its neighbours [px]
+    fuse_max_hamming: int = 60  # descriptor distance accepted when fusing [bits]
     max_keyframes: int = 20  # bound on keyframes in the map; the oldest is dropped [-]
     max_map_points: int = 5000  # bound on map points; the least observed are dropped [-]
     cull_found_ratio: float = 0.25  # points found in < this fraction of predicted views are dropped [-]
 
     # --- local bundle adjustment
     ba_window: int = 6  # keyframes optimised by local BA (the older ones seen are fixed) [-]
-    ba_max_nfev: int = 10  # function evaluations per local BA [-]
+    ba_solver: str = "schur"  # "schur" (LM, points eliminated) or "scipy" (least_squares, huber) [-]
+    ba_iterations: int = 8  # LM iterations per local BA ("schur") [-]
+    ba_max_nfev: int = 30  # function evaluations per local BA ("scipy") [-]
     ba_huber_px: float = 2.45  # Huber threshold, sqrt(5.991) pixel sigmas [px]
     ba_every_keyframes: int = 1  # run local BA every n-th keyframe (0: never) [-]

@@ -10,7 +10,9 @@ from . import ba
 from .config import VoConfig
 from .geom import CHI2_2DOF, camera_centre, parallax_cos, reprojection_chi2, transform, triangulate
 from .map import Keyframe, Map
-from .matching import epipolar_mask, fundamental_from_poses, match_ratio
+from scipy.spatial import cKDTree
+
+from .matching import epipolar_mask, fundamental_from_poses, match_ratio, search_by_projection
 
 
 def level_sigma2(cfg: VoConfig, octave: np.ndarray) -> np.ndarray:
@@ -59,6 +61,40 @@ def triangulate_new_points(m: Map, kf: Keyframe, K: np.ndarray, cfg: VoConfig) -
     return added
 
 
+def fuse_into_neighbours(m: Map, kf: Keyframe, K: np.ndarray, cfg: VoConfig, bounds) -> int:
+    """Half of ORB-SLAM's SearchInNeighbors: the map points of the new keyframe are projected into
+    the previous ``ba_window`` keyframes and matched with their free keypoints, so that points gain
+    the observations that keep the scale consistent along the window. Returns observations added."""
+    kp, ids = kf.observed()
+    added = 0
+    if len(ids) == 0:
+        return 0
+    for nb in [k for k in m.keyframe_list() if k.id != kf.id][-cfg.ba_window:]:
+        free = np.flatnonzero(nb.mp_ids < 0)
+        seen = np.zeros(m.size, bool)
+        seen[nb.observed()[1]] = True
+        cand = ids[~seen[ids]]
+        if len(free) < 4 or len(cand) == 0:
+            continue
+        sub = _subset(nb.feats, free)
+        tree = cKDTree(sub.xy)
+        q, t, _ = search_by_projection(nb.T_CW, K, m.p_W[cand], m.desc[cand], sub, tree, bounds,
+                                       cfg.fuse_radius_px, cfg.fuse_max_hamming, 0.8)
+        if len(q) == 0:
+            continue
+        chi2 = reprojection_chi2(nb.T_CW, K, m.p_W[cand[q]], sub.xy[t], 1 / level_sigma2(cfg, sub.octave[t]))
+        ok = chi2 < CHI2_2DOF
+        m.add_observation(nb, free[t[ok]], cand[q[ok]])
+        added += int(ok.sum())
+    return added
+
+
+def _subset(f, idx):
+    from .features import Features
+
+    return Features(f.uv[idx], f.xy[idx], f.octave[idx], f.response[idx], f.desc[idx])
+
+
 def cull_recent_points(m: Map, kf: Keyframe, cfg: VoConfig) -> int:
     """ORB-SLAM MapPointCulling: a recent point found in too few of its predicted views, or seen by
     at most two keyframes two keyframes after its creation, is dropped."""
@@ -71,7 +107,7 @@ def cull_recent_points(m: Map, kf: Keyframe, cfg: VoConfig) -> int:
     return int(bad.sum())
 
 
-def local_ba(m: Map, K: np.ndarray, cfg: VoConfig, fix_all_but_last: bool = False) -> int:
+def local_ba(m: Map, K: np.ndarray, cfg: VoConfig) -> int:
     """Optimise the newest ``ba_window`` keyframes and their points; keyframes outside the window that
     see those points are fixed (the oldest window keyframe too when there is none). Observations
     with chi2 > 5.991 afterwards are removed. Returns the number of removed observations."""
@@ -86,7 +122,6 @@ def local_ba(m: Map, K: np.ndarray, cfg: VoConfig, fix_all_but_last: bool = Fals
     fixed = np.array([k.id not in in_win for k in cams])
     if not fixed.any():
         fixed[0] = True
-    pos = {p: i for i, p in enumerate(pts)}
     lut = np.full(m.size, -1)
     lut[pts] = np.arange(len(pts))
     cam_i, pt_i, xy, inv_s, src = [], [], [], [], []
@@ -99,10 +134,12 @@ def local_ba(m: Map, K: np.ndarray, cfg: VoConfig, fix_all_but_last: bool = Fals
         xy.append(k.feats.xy[kp])
         inv_s.append(1.0 / np.sqrt(level_sigma2(cfg, k.feats.octave[kp])))
         src.append(np.column_stack([np.full(len(kp), k.id), kp]))
-    del pos
     prob = ba.BaProblem(np.stack([k.T_CW for k in cams]), fixed, m.p_W[pts].copy(), np.concatenate(cam_i),
                         np.concatenate(pt_i), np.concatenate(xy), np.concatenate(inv_s), K)
-    T, p, chi2 = ba.solve(prob, cfg.ba_huber_px, cfg.ba_max_nfev)
+    if cfg.ba_solver == "scipy":
+        T, p, chi2 = ba.solve(prob, cfg.ba_huber_px, cfg.ba_max_nfev)
+    else:
+        T, p, chi2 = ba.solve_schur(prob, cfg.ba_huber_px, cfg.ba_iterations)
     for ci, k in enumerate(cams):
         if not fixed[ci]:
             k.T_CW = T[ci]

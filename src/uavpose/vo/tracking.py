@@ -264,6 +264,7 @@ class VisualOdometry:
         t0 = time.perf_counter()
         kf = m.add_keyframe(self.frame_index, t_s, T, feats, mp_ids)
         mapping.triangulate_new_points(m, kf, self.K, cfg)
+        mapping.fuse_into_neighbours(m, kf, self.K, cfg, self.bounds)
         timings["keyframe"] = (time.perf_counter() - t0) * 1e3
         t1 = time.perf_counter()
         if cfg.ba_every_keyframes > 0 and kf.id % cfg.ba_every_keyframes == 0:
