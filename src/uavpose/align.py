@@ -168,20 +168,18 @@ def fine_alignment(
     )
     zupt_every = max(1, int(round(cfg.imu.rate_hz / 20.0)))  # 20 Hz pseudo-measurements
     sigma_v = cfg.imu.accelerometer_noise_density * np.sqrt(cfg.imu.rate_hz) * 0.05
+    # Static: the pseudo-measurements and the heading are applied every `zupt_every` samples
+    # (20 Hz), the IMU in between through the compiled batch prediction.
+    mag_field = mag.field_B[mag_idx] if use_mag else np.empty((0, 3))
     mag_times = mag.t_s[mag_idx] if use_mag else np.array([])
-    mag_next = 0
-    mag_min_dt = 0.1
-    last_mag_t = -np.inf
-    for k in range(i0 + 1, i1):
-        kf.predict(imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
-        if (k - i0) % zupt_every == 0:
-            kf.update(*zero_velocity_model(kf.x, max(sigma_v, 1e-3)), kind="zupt", gate=False)
-            kf.update(*fixed_position_model(kf.x, np.zeros(3), 1e-3), kind="static_position", gate=False)
-        while mag_next < len(mag_times) and mag_times[mag_next] <= imu.t_s[k]:
-            if mag_times[mag_next] - last_mag_t >= mag_min_dt:
-                field = mag.field_B[mag_idx[mag_next]]
-                kf.update(*mag_heading_model(kf.x, field, declination_rad, a.mag_heading_sigma_rad), kind="mag_heading")
-                last_mag_t = mag_times[mag_next]
-            mag_next += 1
+    for k0 in range(i0 + 1, i1, zupt_every):
+        k1 = min(k0 + zupt_every, i1)
+        kf.predict_batch(imu.t_s[k0:k1], imu.gyro_rad_s[k0:k1], imu.acc_m_s2[k0:k1])
+        kf.update(*zero_velocity_model(kf.x, max(sigma_v, 1e-3)), kind="zupt", gate=False)
+        kf.update(*fixed_position_model(kf.x, np.zeros(3), 1e-3), kind="static_position", gate=False)
+        if use_mag and (k0 - i0 - 1) % (2 * zupt_every) == 0:  # heading at 10 Hz
+            j = int(np.searchsorted(mag_times, kf.t_s))
+            j = min(j, len(mag_times) - 1)
+            kf.update(*mag_heading_model(kf.x, mag_field[j], declination_rad, a.mag_heading_sigma_rad), kind="mag_heading")
     # W's origin is the body at alignment: the pinned position is exactly zero.
     return AlignmentResult(window, R0, kf, bool(use_mag))

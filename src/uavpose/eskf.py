@@ -238,7 +238,9 @@ class Eskf:
         if t_s <= self.t_s:
             return
         a = (t_s - self.t_s) / (next_t_s - self.t_s)
-        self.predict(t_s, (1 - a) * self.gyro_rad_s + a * np.asarray(next_gyro), (1 - a) * self.acc_m_s2 + a * np.asarray(next_acc))
+        gyro = (1 - a) * self.gyro_rad_s + a * np.asarray(next_gyro)
+        acc = (1 - a) * self.acc_m_s2 + a * np.asarray(next_acc)
+        self.predict_batch(np.array([t_s]), gyro[None, :], acc[None, :])
 
     # ------------------------------------------------------------ the one update
 

@@ -283,7 +283,11 @@ def run_pipeline(
     imu = ds.imu
     k_start = int(np.searchsorted(imu.t_s, kf.t_s, side="right"))
     ins_alone = _ins_alone(kf, imu, k_start)
-    events = _measurement_events(ds, kf.t_s)
+    events = _measurement_events(ds, kf.t_s, with_mag=est.use_mag_heading)
+    if ds.mag is not None and not est.use_mag_heading:  # not fused after alignment: counted, not split for
+        n_mag = int((ds.mag.t_s > kf.t_s).sum())
+        est.counts["mag"].read += n_mag
+        est.counts["mag"].unused += n_mag
     n_out = len(imu) - k_start
     out_p = np.empty((n_out, 3)); out_q = np.empty((n_out, 4)); out_v = np.empty((n_out, 3))
     out_ba = np.empty((n_out, 3)); out_bg = np.empty((n_out, 3)); out_sd = np.empty((n_out, 15))
@@ -325,7 +329,7 @@ def run_pipeline(
                      _vo_world(ds, est), snapshots)
 
 
-def _measurement_events(ds: Dataset, t_from: float) -> list[tuple[float, int, int]]:
+def _measurement_events(ds: Dataset, t_from: float, with_mag: bool = True) -> list[tuple[float, int, int]]:
     """(time, kind, index) of every measurement after ``t_from``, in time order; VO before
     ``t_from`` (kept from before alignment) enters at ``t_from``."""
     ev: list[tuple[float, int, int]] = []
@@ -333,7 +337,7 @@ def _measurement_events(ds: Dataset, t_from: float) -> list[tuple[float, int, in
         ev += [(float(t), 0, i) for i, t in enumerate(ds.range.t_s) if t > t_from]
     if ds.vo is not None:
         ev += [(max(float(t), t_from), 1, i) for i, t in enumerate(ds.vo.t_s)]
-    if ds.mag is not None:
+    if ds.mag is not None and with_mag:
         ev += [(float(t), 2, i) for i, t in enumerate(ds.mag.t_s) if t > t_from]
     ev.sort(key=lambda e: (e[0], e[1], e[2]))
     return ev
