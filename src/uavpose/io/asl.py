@@ -99,8 +99,10 @@ def read_asl(path: str | Path, images: bool = True, camchain: str | Path | None 
         s.images = _read_images(mav0 / "cam0", s.reports)
     if (mav0 / "mag0").is_dir():
         s.mag, mag_yaml = _read_mag(mav0 / "mag0", s.reports)
-        calib_kw["mag_inclination_rad"] = mag_yaml.get("inclination_rad")
-        calib_kw["mag_declination_rad"] = float(mag_yaml.get("declination_rad") or 0.0)
+        src = str(mav0 / "mag0" / "sensor.yaml")
+        if mag_yaml.get("inclination_rad") is not None:
+            calib_kw["mag_inclination_rad"] = number(mag_yaml, "inclination_rad", src)
+        calib_kw["mag_declination_rad"] = number(mag_yaml, "declination_rad", src, 0.0)
         _mark(mag_yaml, "mag", sim)
     if (mav0 / "range0").is_dir():
         s.range, d = _read_range(mav0 / "range0", s.reports)
