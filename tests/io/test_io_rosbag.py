@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from io_helpers import make_dataset, max_stream_diff
+from io_helpers import DATA, make_dataset, max_stream_diff
 from uavpose.errors import InputError
 from uavpose.io.asl import read_asl, write_asl
 from uavpose.io.rosbag import read_bag, select_topics
@@ -115,3 +115,27 @@ def test_writer_refuses(tmp_path):
     with pytest.raises(InputError, match="exists already"):
         write_bag(a, tmp_path / "y", version=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["y"]
+
+
+def test_read_dataset_dispatch(tmp_path, folder_dataset):
+    from uavpose.io import dataset_format, read_dataset
+
+    write_bag(folder_dataset, tmp_path / "a.bag", version=1)
+    write_bag(folder_dataset, tmp_path / "b", version=2, storage="mcap")
+    assert dataset_format(tmp_path / "a.bag") == dataset_format(tmp_path / "b") == "rosbag"
+    assert len(read_dataset(tmp_path / "b", calib=folder_dataset.calib).imu) == len(folder_dataset.imu)
+    with pytest.raises(InputError, match="not an ASL folder, a ROS bag or a ULog"):
+        read_dataset(tmp_path / "nothing.txt")
+
+
+@pytest.mark.data
+@pytest.mark.skipif(not (DATA / "euroc_V1_01").is_dir(), reason=f"real data folder {DATA} absent")
+def test_euroc_v1_folder_equals_its_bags(tmp_path):
+    a = read_asl(DATA / "euroc_V1_01")
+    for version, storage, name in BAGS:
+        write_bag(a, tmp_path / name, version=version, storage=storage)
+        b = read_bag(tmp_path / name, calib=a.calib, image_dir=tmp_path / f"img_{name}")
+        assert b.t0_ns == a.t0_ns
+        assert max(max_stream_diff(a, b, {"imu": ("gyro_rad_s", "acc_m_s2")}).values()) == 0.0
+        np.testing.assert_array_equal(b.images.t_s, a.images.t_s)
+        assert all(open(p, "rb").read() == open(q, "rb").read() for p, q in zip(a.images.paths, b.images.paths))
