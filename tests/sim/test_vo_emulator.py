@@ -93,3 +93,20 @@ def test_vo_alone_rmse_matches_the_papers_orb_slam_row_over_10_seeds():
         mean = float(np.mean([r[key] for r in rows]))
         assert mean == pytest.approx(paper, rel=0.25), (key, mean, paper)
     assert np.mean([r["x_m"] for r in rows]) < np.mean([r["y_m"] for r in rows])
+
+
+def test_takeoff_height_changes_keep_the_scale_observable():
+    """VO height changes over the take-off's 0.5 s pairs follow the truth: a least-squares scale
+    from them is within 3 % (white jitter of the table's size would bias it far low)."""
+    for seed in range(5):
+        d = simulate("paper-outdoor", seed)
+        t0, t1 = d.meta["phases"]["takeoff"]
+        T_WV = np.asarray(d.meta["T_WV_truth"])
+        z_vo = (d.vo.p_VC @ T_WV[:3, :3].T)[:, 2]  # VO units, vertical in W
+        _, p_VC_m = _true_T_VC(d)
+        z_true = (p_VC_m @ T_WV[:3, :3].T)[:, 2]
+        a = np.searchsorted(d.vo.t_s, np.arange(t0, t1 - 0.25, 0.5) - 1e-9)
+        b = a + 12  # 0.5 s at 25 Hz
+        dz, dh = z_vo[b] - z_vo[a], z_true[b] - z_true[a]
+        lam = float(dz @ dh / (dz @ dz))
+        assert lam == pytest.approx(18.265, rel=0.03), (seed, lam)

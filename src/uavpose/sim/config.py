@@ -99,19 +99,24 @@ class VoSimConfig:
     Per camera axis (right perturbation R_VC Exp(d)): body pitch ~ -x_C; body roll and yaw mix
     z_C and y_C by the 20 deg tilt (roll^2 = c^2 z^2 + s^2 y^2, yaw^2 = s^2 z^2 + c^2 y^2), giving
     totals x_C 3.80, y_C 3.45, z_C 2.87 deg; the split and sizes were then trimmed with
-    vo_alone_rmse on paper-outdoor (40 seeds: x 0.468 m, y 1.158 m, roll 2.93, pitch 3.86,
-    yaw 3.36 deg; white alone gives x 0.371 m, y 0.923 m, i.e. ~62 % of the position variance).
+    vo_alone_rmse on paper-outdoor (figures below).
 
-    Position error is a mix of (a) white noise in C, larger along the optical axis (monocular
-    depth is least certain), (b) an isotropic random walk in V (isotropic, so V's tilt does not
-    matter), and (c) a random walk in log-scale applied to each increment (scale drift, which
-    acts along the direction of travel). White carries ~60 % of the position variance: drift
-    alone (one realisation per seed, growing with time) would make the RMSE vary a lot between
-    seeds, while the paper reports one flight.
+    Position error: (a) small white noise in C, 3x larger along the optical axis (monocular depth
+    is least certain), ~1 cm; (b) a slow, smooth error in C (second-order Gauss-Markov, tau 20 s,
+    zero at the first frame), again largest along the optical axis; (c) a small isotropic random
+    walk in V; (d) a random walk in log-scale applied to each increment (scale drift, along the
+    direction of travel). Not "white ~half": white jitter of the table's size (~1 m, 0.35 m of it
+    vertical through the 20 deg tilt) would swamp the 0.34 m height changes of the take-off pairs
+    and bias the paper's own scale estimate low (measured: lambda 6.4 instead of 18.3); ORB-SLAM's
+    frame-to-frame jitter is centimetres. Pure random walks would make the RMSE vary +-70 %
+    between seeds; the bounded tau = 20 s error keeps it near +-45 % per seed while its 0.5 s
+    increments stay ~1 cm, so the take-off scale comes out within ~2.5 % (seeds 0-5).
     x RMSE < y RMSE because the flight runs mostly north (y) with the camera looking forward:
-    both the depth jitter (a) and the scale drift (c) are along-track. Position error is NOT
-    coupled to attitude error (a real VO's heading drift would bend its path; this emulator
-    keeps the two independent so each can be sized from the table).
+    the optical-axis error (b) and the scale drift (d) are along-track.
+    Position error is NOT coupled to attitude error (a real VO's heading drift would bend its
+    path; this emulator keeps the two independent so each can be sized from the table).
+    Measured (vo_alone_rmse, paper-outdoor): 40 seeds x 0.480 m, y 1.142 m, roll 2.93, pitch
+    3.86, yaw 3.36 deg; seeds 0-9 x 0.493 m, y 1.005 m, roll 2.95, pitch 3.76, yaw 3.43 deg.
     Latency: 40 ms image-to-pose (ORB-SLAM tracking at 25 Hz on a small on-board computer).
     """
 
@@ -119,9 +124,11 @@ class VoSimConfig:
     scale_truth: float = 18.265  # metres per VO unit (the paper's Table 1, outdoor) [-]
     latency_s: float = 0.040  # t_arrival_s - t_s [s]
     start: str = "takeoff"  # VO starts at "takeoff" (start of the climb) or "zero" (t = 0)
-    pos_white_C_m: tuple[float, float, float] = (0.33, 0.20, 1.00)  # x_C, y_C, z_C (optical) [m]
-    pos_drift_V_m_sqrt_s: float = 0.040  # isotropic position random walk in V [m/sqrt(s)]
-    log_scale_drift_sqrt_s: float = 0.0013  # random walk of ln(scale) [1/sqrt(s)] (~1.4 % after 120 s)
+    pos_white_C_m: tuple[float, float, float] = (0.005, 0.005, 0.015)  # x_C, y_C, z_C (optical) [m]
+    pos_drift_V_m_sqrt_s: float = 0.005  # isotropic position random walk in V [m/sqrt(s)]
+    pos_slow_C_m: tuple[float, float, float] = (0.60, 0.20, 1.05)  # slow error in C, stationary std [m]
+    pos_slow_tau_s: float = 20.0  # time constant of the slow error [s]
+    log_scale_drift_sqrt_s: float = 0.0012  # random walk of ln(scale) [1/sqrt(s)] (~1.3 % after 125 s)
     att_white_C_deg: tuple[float, float, float] = (3.55, 3.25, 2.71)  # x_C, y_C, z_C [deg]
     att_drift_C_deg_sqrt_s: tuple[float, float, float] = (0.152, 0.113, 0.124)  # random walk [deg/sqrt(s)]
 
@@ -207,6 +214,7 @@ def noise_free(config: SimConfig) -> SimConfig:
             config.vo,
             pos_white_C_m=(0.0, 0.0, 0.0),
             pos_drift_V_m_sqrt_s=0.0,
+            pos_slow_C_m=(0.0, 0.0, 0.0),
             log_scale_drift_sqrt_s=0.0,
             att_white_C_deg=(0.0, 0.0, 0.0),
             att_drift_C_deg_sqrt_s=(0.0, 0.0, 0.0),

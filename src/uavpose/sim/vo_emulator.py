@@ -3,8 +3,9 @@
 The VO reports the camera pose in V (the true camera frame at the VO's first frame) in VO units
 (metres / λ). Errors (sized in :class:`~uavpose.sim.config.VoSimConfig`, reasons there):
 - attitude: ``R_VC' = R_VC Exp(d_drift) Exp(d_white)``, both per camera axis (right perturbation);
-- position: scale drift on each increment, ``p' = Σ exp(ℓ_k) Δp_k``; plus an isotropic random
-  walk in V; plus white noise in C (``R_VC n_C``), largest along the optical axis.
+- position: scale drift on each increment, ``p' = Σ exp(ℓ_k) Δp_k``; plus a small isotropic random
+  walk in V; plus errors in C (``R_VC e_C``), largest along the optical axis: small white noise
+  and a slow, smooth, bounded error (second-order Gauss-Markov, time constant τ).
 Position and attitude errors are independent (not coupled through the path), on purpose.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
 from ..dataset import Dataset, VoStream
@@ -34,6 +36,19 @@ def _random_walk(n: int, dt_s: float, density: np.ndarray, rng: np.random.Genera
     return np.cumsum(steps, axis=0)
 
 
+def _smooth_markov(n: int, dt_s: float, sigma: np.ndarray, tau_s: float, rng: np.random.Generator) -> np.ndarray:
+    """Critically damped second-order Gauss-Markov process per column, zero at the first sample:
+    ``x_k = 2r x_{k-1} − r² x_{k-2} + b w_k``, ``r = exp(−Δt/τ)``, stationary std ``sigma``.
+    Smooth (its 0.5 s increments are ~sigma·0.5/τ), bounded, decorrelating over ~τ."""
+    w = rng.standard_normal((n, len(sigma)))
+    if tau_s <= 0.0 or not np.any(sigma):
+        return np.zeros_like(w)
+    r = math.exp(-dt_s / tau_s)
+    b = math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
+    w[0] = 0.0
+    return lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0) * sigma
+
+
 def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.random.Generator) -> tuple[VoStream, np.ndarray]:
     """VO poses at the instants of ``kin`` (its first instant defines V). Returns the stream and
     the true ``T_WV`` (4x4). All draws have fixed shapes (same seed, same bytes)."""
@@ -48,13 +63,14 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     att_white = np.radians(cfg.att_white_C_deg) * rng.standard_normal((n, 3))
     log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), rng)[:, 0]
     pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
+    pos_slow_C = _smooth_markov(n, dt, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_tau_s, rng)
     pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
 
     R_err = Rotation.from_rotvec(att_drift) * Rotation.from_rotvec(att_white)
     R_VC_meas = R_VC @ R_err.as_matrix()
     increments = np.diff(p_VC, axis=0, prepend=p_VC[:1])
     p_scaled = np.cumsum(np.exp(log_scale)[:, None] * increments, axis=0) + p_VC[0]
-    p_meas = p_scaled + pos_drift + np.einsum("nij,nj->ni", R_VC, pos_white_C)
+    p_meas = p_scaled + pos_drift + np.einsum("nij,nj->ni", R_VC, pos_white_C + pos_slow_C)
 
     stream = VoStream(
         t_s=kin.t_s,
