@@ -139,3 +139,51 @@ def test_euroc_v1_folder_equals_its_bags(tmp_path):
         assert max(max_stream_diff(a, b, {"imu": ("gyro_rad_s", "acc_m_s2")}).values()) == 0.0
         np.testing.assert_array_equal(b.images.t_s, a.images.t_s)
         assert all(open(p, "rb").read() == open(q, "rb").read() for p, q in zip(a.images.paths, b.images.paths))
+
+
+def test_other_message_types_and_bad_messages(tmp_path):
+    """PoseWithCovarianceStamped as VO, rgb8 Image, inf range, one non-unit quaternion (malformed)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    def hdr(t, frame=""):
+        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=100 + t // 10**9, nanosec=t % 10**9), frame_id=frame)
+    def v3(x, y, z):
+        return T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+    with Writer(tmp_path / "b", version=9) as w:
+        c_imu = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts)
+        c_vo = w.add_connection("/slam/pose", "geometry_msgs/msg/PoseWithCovarianceStamped", typestore=ts)
+        c_img = w.add_connection("/cam", "sensor_msgs/msg/Image", typestore=ts)
+        c_rng = w.add_connection("/sonar", "sensor_msgs/msg/Range", typestore=ts)
+        z9 = np.zeros(9)
+        q0 = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+        for i in range(300):
+            t = i * 5_000_000
+            m = T["sensor_msgs/msg/Imu"](header=hdr(t), orientation=q0, orientation_covariance=z9, angular_velocity=v3(0.0, 0.0, 0.1),
+                                        angular_velocity_covariance=z9, linear_acceleration=v3(0.0, 0.0, 9.8), linear_acceleration_covariance=z9)
+            w.write(c_imu, t, ts.serialize_cdr(m, "sensor_msgs/msg/Imu"))
+        for i in range(200):
+            t = i * 5_000_000
+            q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=2.0 if i == 7 else 1.0)
+            pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(i), y=0.0, z=0.0), orientation=q)
+            m = T["geometry_msgs/msg/PoseWithCovarianceStamped"](header=hdr(t, "map" if i < 100 else "map2"),
+                                                                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)))
+            w.write(c_vo, t, ts.serialize_cdr(m, "geometry_msgs/msg/PoseWithCovarianceStamped"))
+        rgb = np.zeros((2, 3, 3), np.uint8)
+        rgb[..., 0] = 255  # pure red
+        m = T["sensor_msgs/msg/Image"](header=hdr(0), height=2, width=3, encoding="rgb8", is_bigendian=0, step=9, data=rgb.reshape(-1))
+        w.write(c_img, 0, ts.serialize_cdr(m, "sensor_msgs/msg/Image"))
+        for i, r in enumerate([1.0, float("inf"), 2.0]):
+            m = T["sensor_msgs/msg/Range"](header=hdr(i * 50_000_000), radiation_type=0, field_of_view=0.3, min_range=0.3,
+                                          max_range=4.0, range=r)
+            w.write(c_rng, i * 50_000_000, ts.serialize_cdr(m, "sensor_msgs/msg/Range"))
+    b = read_bag(tmp_path / "b")
+    assert b.t0_ns == 100 * 10**9 and len(b.imu) == 300
+    assert len(b.vo) == 199 and b.meta["read_report"]["vo"]["malformed"] == 1
+    assert "message 8" in b.meta["read_report"]["vo"]["first_problem"]
+    np.testing.assert_array_equal(np.unique(b.vo.segment), [0, 1])
+    assert b.vo.segment[98] == 0 and b.vo.segment[99] == 1  # frame_id changed at message 101
+    np.testing.assert_array_equal(b.images.frames[0], np.full((2, 3), 76, np.uint8))  # 0.299 * 255
+    assert np.isnan(b.range.range_m[1]) and b.calib.range_max_m == pytest.approx(4.0)

@@ -152,3 +152,14 @@ class TestRealFiles:
         np.testing.assert_allclose(ours.p, theirs.positions_xyz, atol=1e-12)
         q = theirs.orientations_quat_wxyz * np.sign(np.sum(theirs.orientations_quat_wxyz * ours.q_wxyz, 1))[:, None]
         np.testing.assert_allclose(ours.q_wxyz, q, atol=1e-6)
+
+
+@pytest.mark.data
+@pytest.mark.skipif(not (DATA / "kitti_00").is_dir(), reason=f"real data folder {DATA / 'kitti_00'} absent")
+def test_kitti_calib():
+    from uavpose.io.kitti import read_kitti_calib
+
+    cam = read_kitti_calib(DATA / "kitti_00/calib.txt", 1241, 376)
+    assert (cam.fx, cam.fy, cam.cx, cam.cy) == (718.856, 718.856, 607.1928, 185.2157)
+    with pytest.raises(InputError, match="no line 'P9'"):
+        read_kitti_calib(DATA / "kitti_00/calib.txt", 1241, 376, camera="P9")

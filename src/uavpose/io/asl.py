@@ -32,7 +32,7 @@ from .asl_write import write_mav0
 from .assemble import NsStreams, build_dataset
 from .asl_yaml import imu_noise, load_yaml, matrix4, number, read_camera_yaml
 from .checks import check_acc, check_gyro, check_mag, count_gaps, mag_factor_to_ut, unit_quaternion_rows
-from .table import ReadReport, Table, check_report, finish, parse_ns, read_table
+from .table import ReadReport, Table, finish, parse_ns, read_table
 from .trajectory import read_trajectory
 
 log = logging.getLogger(__name__)
@@ -282,4 +282,4 @@ def write_asl(ds: Dataset, path: str | Path, overwrite: bool = False) -> Path:
     return path / "mav0"
 
 
-__all__ = ["read_asl", "write_asl", "mav0_folder", "check_report"]
+__all__ = ["read_asl", "write_asl", "mav0_folder"]
