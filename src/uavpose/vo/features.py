@@ -96,10 +96,11 @@ class OrbExtractor:
             ok = (pts[:, 0] >= e) & (pts[:, 1] >= e) & (pts[:, 0] < w - e) & (pts[:, 1] < h - e)
             pts, score = pts[ok], score[ok]
             keep = _spread(pts, score, cfg.grid_cell_px, int(self.budgets[lv]))
-            s = float(self.scales[lv])
+            # level pixel centre i lies at (i + 0.5) * s - 0.5 in the full image (cv2.resize)
+            sx, sy = img.shape[1] / w, img.shape[0] / h
             for i in keep:
-                kps.append(cv2.KeyPoint(float(pts[i, 0]) * s, float(pts[i, 1]) * s, 31.0 * s, 0.0,
-                                        float(score[i]), lv, len(kps)))
+                kps.append(cv2.KeyPoint((float(pts[i, 0]) + 0.5) * sx - 0.5, (float(pts[i, 1]) + 0.5) * sy - 0.5,
+                                        31.0 * float(self.scales[lv]), 0.0, float(score[i]), lv, len(kps)))
         if kps:
             kps_out, desc = self.orb.compute(img, kps)
         else:

@@ -83,22 +83,37 @@ def _check_rt(R: np.ndarray, t: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: n
 
 
 def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio: float):
-    """Pick the motion hypothesis with the most good points; refuse ambiguous or low-parallax ones."""
+    """Pick the motion hypothesis with the most good points; refuse ambiguous or low-parallax ones.
+
+    Returns (selection or None, the hypotheses ranked, whether the refusal was for ambiguity)."""
     results = []
     for R, t in cands:
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
         results.append((int(good.sum()), tri, p, cosp, R, t))
     results.sort(key=lambda r: -r[0])
     n_good, tri, p, cosp, R, t = results[0]
-    if len(results) > 1 and results[1][0] > clear_ratio * n_good:
-        return None
     if n_good < max(cfg.init_min_triangulated, 0.9 * n_inliers) or tri.sum() < cfg.init_min_triangulated:
-        return None
+        return None, results, False
     par = np.degrees(np.arccos(np.clip(np.sort(cosp[tri]), -1.0, 1.0)))  # descending parallax
     par_deg = float(par[min(50, len(par) - 1)])
     if par_deg < cfg.init_min_parallax_deg:
-        return None
-    return R, t, tri, p, par_deg
+        return None, results, False
+    if len(results) > 1 and results[1][0] > clear_ratio * n_good:
+        return None, results, True
+    return (R, t, tri, p, par_deg), results, False
+
+
+def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1.0, 1.0))))
+
+
+def _agrees_with_one(R: np.ndarray, t: np.ndarray, pair: list, rot_deg: float = 0.5, dir_deg: float = 5.0) -> bool:
+    """The motion (R, t) is close to exactly one of the two ambiguous homography motions."""
+    close = []
+    for r in pair:
+        cos_t = float(np.clip(np.dot(t, r[5]) / max(np.linalg.norm(t) * np.linalg.norm(r[5]), 1e-12), -1, 1))
+        close.append(_rotation_angle_deg(R, r[4]) < rot_deg and np.degrees(np.arccos(cos_t)) < dir_deg)
+    return sum(close) == 1
 
 
 def two_view(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig,
@@ -138,19 +153,23 @@ def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1
     if sh + sf <= 0:
         return None
     r_h = sh / (sh + sf)
+    E = K.T @ F @ K
+    R1, R2, t = cv2.decomposeEssentialMat(E)
+    cands_f = [(R1, t.ravel()), (R1, -t.ravel()), (R2, t.ravel()), (R2, -t.ravel())]
     if r_h > cfg.init_rh_threshold:
         model, ok = "H", okh
         n, Rs, ts, _ = cv2.decomposeHomographyMat(H, K)
         cands = [(Rs[k], ts[k].ravel() / max(np.linalg.norm(ts[k]), 1e-12)) for k in range(n)]
-        clear = 0.75
+        sel, ranked, ambiguous = _select(cands, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.75)
+        if sel is None and ambiguous:
+            # A plane seen from two views has two valid motions. ORB-SLAM waits; with some 3-D structure
+            # the fundamental matrix picks one: accept its motion only when it is one of the two.
+            sel_f, _, _ = _select(cands_f, K, x1[okf], x2[okf], inv_s2[okf], cfg, int(okf.sum()), 0.7)
+            if sel_f is not None and _agrees_with_one(sel_f[0], sel_f[1], ranked[:2]):
+                model, ok, sel = "F", okf, sel_f
     else:
         model, ok = "F", okf
-        E = K.T @ F @ K
-        R1, R2, t = cv2.decomposeEssentialMat(E)
-        t = t.ravel()
-        cands = [(R1, t), (R1, -t), (R2, t), (R2, -t)]
-        clear = 0.7
-    sel = _select(cands, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), clear)
+        sel, _, _ = _select(cands_f, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.7)
     if sel is None:
         return None
     R, t, keep, p, par_deg = sel

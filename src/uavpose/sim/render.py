@@ -1,0 +1,224 @@
+"""Grey camera frames of a procedurally textured world, for testing the VO (numpy only).
+
+The world (W, z up, DESIGN.md section 2) is a textured ground plane ``z = 0`` plus textured
+axis-aligned boxes. The texture is precomputed once (:func:`make_world`): multi-octave value noise
+overlaid with random rectangles of random grey, whose corners give FAST/ORB plenty to find. A frame
+(:func:`render_frame`) casts one ray per pixel of a pinhole camera (OpenCV frame C) posed by
+``T_WC``: ray-plane intersections for the ground and slab tests for the boxes (only over each box's
+screen rectangle), bilinear texture lookup, a shade per box face, then exposure gain, Gaussian
+pixel noise and an optional directional motion blur. Distortion of the camera model is ignored
+(frames are ideal pinhole images); use a ``CameraModel`` without distortion with them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..dataset import CameraModel
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class World:
+    """Precomputed texture [0..1] over ``extent_m`` (square, centred on the W origin) and boxes."""
+
+    texture: np.ndarray  # (N, N) float32, grey in [0, 1]
+    extent_m: float  # side of the textured ground square [m]
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (n,6) xmin ymin zmin xmax ymax zmax [m]
+    sky: float = 0.75  # grey of rays that hit nothing [0..1]
+
+    @property
+    def texel_m(self) -> float:
+        return self.extent_m / self.texture.shape[0]
+
+
+def default_camera(width: int = 752, height: int = 480) -> CameraModel:
+    """EuRoC-like cam0 intrinsics without distortion (752 x 480)."""
+    return CameraModel(width, height, 458.654, 457.296, 367.215, 248.375, "radtan", (0.0, 0.0, 0.0, 0.0))
+
+
+def _upsample(grid: np.ndarray, n: int) -> np.ndarray:
+    """Bilinear upsampling of a periodic-free coarse grid (g,g) to (n,n) by interpolation matrices."""
+    g = grid.shape[0]
+    s = np.linspace(0, g - 1, n)
+    i0 = np.clip(np.floor(s).astype(int), 0, g - 2)
+    f = (s - i0).astype(np.float32)
+    A = np.zeros((n, g), np.float32)
+    A[np.arange(n), i0] = 1 - f
+    A[np.arange(n), i0 + 1] = f
+    return A @ grid.astype(np.float32) @ A.T
+
+
+def make_world(seed: int, extent_m: float = 60.0, texels: int = 2048, n_rects: int = 40000,
+               n_boxes: int = 10, box_area_m: float = 20.0, box_size_m: tuple[float, float] = (0.5, 3.0),
+               box_height_m: tuple[float, float] = (0.5, 3.0)) -> World:
+    """A textured ground square of side ``extent_m`` and ``n_boxes`` textured boxes (sides and heights
+    drawn uniformly from the given ranges) placed within ``box_area_m`` of the origin.
+    Same seed, same world."""
+    rng = np.random.default_rng(seed)
+    tex = np.zeros((texels, texels), np.float32)
+    amp = 0.5
+    for g in (8, 16, 32, 64, 128, 256, 512):
+        tex += amp * _upsample(rng.random((g, g)), texels)
+        amp *= 0.75
+    tex = (tex - tex.min()) / (tex.max() - tex.min())
+    # rectangles with strong corners, 4 cm to 60 cm, aspect 1:2 at most
+    side = np.exp(rng.uniform(np.log(0.04), np.log(0.6), n_rects))
+    aspect = np.exp(rng.uniform(-0.7, 0.7, n_rects))
+    size = np.column_stack([side * aspect, side / aspect]) / (extent_m / texels)
+    x0 = rng.integers(0, texels, n_rects)
+    y0 = rng.integers(0, texels, n_rects)
+    grey = rng.random(n_rects).astype(np.float32)
+    alpha = rng.uniform(0.4, 0.85, n_rects).astype(np.float32)  # the noise shows through: corners differ
+    for k in range(n_rects):
+        xs, ys = x0[k], y0[k]
+        xe, ye = min(texels, xs + max(2, int(size[k, 0]))), min(texels, ys + max(2, int(size[k, 1])))
+        tex[ys:ye, xs:xe] = (1 - alpha[k]) * tex[ys:ye, xs:xe] + alpha[k] * grey[k]
+    boxes = np.zeros((n_boxes, 6))
+    if n_boxes:
+        c = rng.uniform(-box_area_m / 2, box_area_m / 2, (n_boxes, 2))
+        dims = np.column_stack([rng.uniform(*box_size_m, (n_boxes, 2)), rng.uniform(*box_height_m, n_boxes)])
+        boxes[:, 0:2] = c - dims[:, :2] / 2
+        boxes[:, 3:5] = c + dims[:, :2] / 2
+        boxes[:, 2] = 0.0
+        boxes[:, 5] = dims[:, 2]
+    return World(np.ascontiguousarray(tex, np.float32), float(extent_m), boxes)
+
+
+def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear lookup at texel coordinates (x, y), clamped at the border."""
+    n = tex.shape[0]
+    x = np.clip(x, np.float32(0), np.float32(n - 1.001))
+    y = np.clip(y, np.float32(0), np.float32(n - 1.001))
+    x0f = np.floor(x)
+    y0f = np.floor(y)
+    fx = x - x0f
+    fy = y - y0f
+    flat = tex.ravel()
+    i = y0f.astype(np.int32) * np.int32(n) + x0f.astype(np.int32)
+    top = flat[i] * (1 - fx) + flat[i + 1] * fx
+    bot = flat[i + n] * (1 - fx) + flat[i + n + 1] * fx
+    return top * (1 - fy) + bot * fy
+
+
+def _box_rect(T_WC: np.ndarray, cam: CameraModel, box: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Screen rectangle (u0, u1, v0, v1), inclusive, that a box can cover (None when not visible)."""
+    corners = np.array([[box[i], box[j], box[k]] for i in (0, 3) for j in (1, 4) for k in (2, 5)])
+    p_C = (corners - T_WC[:3, 3]) @ T_WC[:3, :3]
+    if (p_C[:, 2] <= 0.05).all():
+        return None
+    if (p_C[:, 2] <= 0.05).any():
+        return 0, cam.width - 1, 0, cam.height - 1
+    u = cam.fx * p_C[:, 0] / p_C[:, 2] + cam.cx
+    v = cam.fy * p_C[:, 1] / p_C[:, 2] + cam.cy
+    u0, u1 = int(max(0, np.floor(u.min()))), int(min(cam.width - 1, np.ceil(u.max())))
+    v0, v1 = int(max(0, np.floor(v.min()))), int(min(cam.height - 1, np.ceil(v.max())))
+    if u0 > u1 or v0 > v1:
+        return None
+    return u0, u1, v0, v1
+
+
+_NOISE_CACHE: dict[int, np.ndarray] = {}
+
+
+def _noise(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n standard normal samples: a random window of a cached bank (drawing 360k normals per frame
+    would cost more than the rendering; neighbouring frames get unrelated windows)."""
+    bank = _NOISE_CACHE.get(n)
+    if bank is None:
+        bank = np.random.default_rng(12345).standard_normal(2 * n + 4096, dtype=np.float32)
+        _NOISE_CACHE.clear()
+        _NOISE_CACHE[n] = bank
+    o = int(rng.integers(0, n + 4096))
+    return bank[o:o + n]
+
+
+def _ground(T_WC: np.ndarray, camera: CameraModel, world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Texture and depth (ray parameter) of the ground plane z = 0 for every pixel.
+
+    The pixel -> ground map is a homography, so the texel coordinates are ratios of sums of a row
+    and a column term: a few operations per pixel."""
+    R, c = T_WC[:3, :3], T_WC[:3, 3]
+    u = (np.arange(camera.width) - camera.cx) / camera.fx
+    v = (np.arange(camera.height) - camera.cy) / camera.fy
+    # d = R [u v 1]; for each W axis a: d_a = R[a,0] u + R[a,1] v + R[a,2]
+    def axis(a):
+        return (R[a, 0] * u).astype(np.float32)[None, :], (R[a, 1] * v + R[a, 2]).astype(np.float32)[:, None]
+
+    zu, zv = axis(2)
+    dz = zu + zv
+    hit = (dz < -1e-6) & (c[2] > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.float32(-c[2]) / dz
+    k = world.texture.shape[0] / world.extent_m
+    half = world.extent_m / 2
+    xu, xv = axis(0)
+    yu, yv = axis(1)
+    x = (xu + xv) * (t * np.float32(k)) + np.float32((c[0] + half) * k)
+    y = (yu + yv) * (t * np.float32(k)) + np.float32((c[1] + half) * k)
+    img = np.where(hit, _sample(world.texture, x, y), np.float32(world.sky)).ravel()
+    depth = np.where(hit, t, np.float32(np.inf)).ravel()
+    return img, depth
+
+
+def render_frame(T_WC: np.ndarray, camera: CameraModel, world: World, rng: np.random.Generator | None = None,
+                 noise_sigma: float = 1.5, exposure_jitter: float = 0.0, blur_px: int = 0) -> np.ndarray:
+    """Grey uint8 image (height x width) seen by a pinhole camera posed by ``T_WC`` (C in W).
+
+    ``noise_sigma`` Gaussian pixel noise [grey levels] and ``exposure_jitter`` (relative gain
+    standard deviation) need ``rng``; ``blur_px`` averages that many pixels along the image rows.
+    """
+    T_WC = np.asarray(T_WC, float)
+    if T_WC.shape != (4, 4) or not np.isfinite(T_WC).all():
+        raise InputError(f"render_frame: T_WC must be a finite 4x4 matrix, got shape {T_WC.shape}")
+    img, depth = _ground(T_WC, camera, world)
+    for bi, box in enumerate(world.boxes):
+        rect = _box_rect(T_WC, camera, box)
+        if rect is not None:
+            _hit_box(world, box, bi, T_WC, camera, rect, img, depth)
+    if rng is not None and exposure_jitter > 0:
+        img *= np.float32(1.0 + exposure_jitter * rng.standard_normal())
+    out = img.reshape(camera.height, camera.width) * np.float32(255.0)
+    if blur_px > 1:
+        cs = np.cumsum(np.pad(out, ((0, 0), (blur_px, 0)), mode="edge"), axis=1, dtype=np.float32)
+        out = (cs[:, blur_px:] - cs[:, :-blur_px]) / np.float32(blur_px)
+    if rng is not None and noise_sigma > 0:
+        out += np.float32(noise_sigma) * _noise(rng, out.size).reshape(out.shape)
+    return np.clip(out + np.float32(0.5), 0, 255).astype(np.uint8)
+
+
+def _hit_box(world: World, box: np.ndarray, bi: int, T_WC: np.ndarray, cam: CameraModel,
+             rect: tuple[int, int, int, int], img: np.ndarray, depth: np.ndarray) -> None:
+    """Draw the (at most three) faces of a box that face the camera, over its screen rectangle.
+
+    Each face is a plane, so as for the ground the ray parameter and the two in-face coordinates
+    are sums of a row and a column term; a face pixel is drawn where it is nearer than ``depth``."""
+    u0, u1, v0, v1 = rect
+    R, c = T_WC[:3, :3], T_WC[:3, 3]
+    u = (np.arange(u0, u1 + 1) - cam.cx) / cam.fx
+    v = (np.arange(v0, v1 + 1) - cam.cy) / cam.fy
+    d = [((R[a, 0] * u).astype(np.float32)[None, :], (R[a, 1] * v + R[a, 2]).astype(np.float32)[:, None]) for a in range(3)]
+    img2 = img.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1]
+    dep2 = depth.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1]
+    k = np.float32(world.texture.shape[0] / world.extent_m)
+    n2 = np.float32(world.texture.shape[0] - 2)
+    shade = (0.85, 0.7, 1.0)
+    for a in range(3):
+        if box[a] <= c[a] <= box[a + 3]:
+            continue
+        plane = box[a] if c[a] < box[a] else box[a + 3]
+        da = d[a][0] + d[a][1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.float32(plane - c[a]) / da
+        b1, b2 = [x for x in range(3) if x != a]
+        p1 = np.float32(c[b1]) + t * (d[b1][0] + d[b1][1])
+        p2 = np.float32(c[b2]) + t * (d[b2][0] + d[b2][1])
+        hit = (t > 0.05) & (t < dep2) & (p1 >= box[b1]) & (p1 <= box[b1 + 3]) & (p2 >= box[b2]) & (p2 <= box[b2 + 3])
+        if not hit.any():
+            continue
+        off = np.float32(5.0 + 3.7 * bi + 11.0 * a)
+        g = _sample(world.texture, ((p1[hit] + off) * k) % n2, ((p2[hit] + off) * k) % n2)
+        img2[hit] = g * np.float32(shade[a])
+        dep2[hit] = t[hit]

@@ -1,0 +1,38 @@
+"""Shared helpers of the VO tests: Umeyama Sim(3) alignment and rendered sequences."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from uavpose.geometry import make_pose, rpy_to_rot
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+
+# camera looking down-forward: C z along W -z tilted towards +x, C x along W -y
+R_W_C0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]) @ rpy_to_rot(np.array([-np.radians(50), 0, 0]))
+
+
+def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
+    """(s, R, t) minimising |y - (s R x + t)|^2 over rows (Umeyama 1991)."""
+    mx, my = x.mean(0), y.mean(0)
+    xc, yc = x - mx, y - my
+    U, d, Vt = np.linalg.svd(yc.T @ xc / len(x))
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1
+    R = U @ S @ Vt
+    s = float(np.trace(np.diag(d) @ S) / ((xc**2).sum() / len(x))) if with_scale else 1.0
+    return s, R, my - s * R @ mx
+
+
+def camera_path(n: int, step_m: float = 0.04, yaw_rate_deg: float = 0.3, height_m: float = 4.0) -> list[np.ndarray]:
+    """T_WC of a camera flying along +x at ``height_m``, gently yawing and rolling."""
+    out = []
+    for k in range(n):
+        yaw = np.radians(yaw_rate_deg * k)
+        wobble = rpy_to_rot(np.array([0.02 * np.sin(0.2 * k), 0.015 * np.cos(0.15 * k), yaw]))
+        p = np.array([-6.0 + step_m * k, 0.3 * np.sin(0.05 * k), height_m + 0.2 * np.sin(0.07 * k)])
+        out.append(make_pose(wobble @ R_W_C0, p))
+    return out
