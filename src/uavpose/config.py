@@ -49,8 +49,10 @@ class AlignConfig:
     gyro_mean_floor_rad_s: float = math.radians(0.5)  # lower bound on the gyro threshold [rad/s]
     acc_std_floor_m_s2: float = 0.02  # lower bound on the accelerometer threshold [m/s^2]
     mag_heading_sigma_rad: float = math.radians(1.0)  # magnetometer heading noise [rad]
-    initial_ba_sigma_m_s2: float = 0.003  # prior on the accelerometer bias [m/s^2]
-    initial_bg_sigma_rad_s: float = math.radians(0.05)  # prior on the gyro bias [rad/s]
+    # Turn-on bias priors: the MTi 100-series 1-year bias repeatability (accelerometer 0.03 m/s^2,
+    # gyro 0.2 deg/s) read as a 2-sigma bound on one turn-on; the simulator draws with the same sigmas.
+    initial_ba_sigma_m_s2: float = 0.015  # prior on the accelerometer bias [m/s^2]
+    initial_bg_sigma_rad_s: float = math.radians(0.1)  # prior on the gyro bias [rad/s]
     use_magnetometer: bool = True
 
 
@@ -66,6 +68,11 @@ class ScaleConfig:
     outlier_sigma: float = 4.0  # a pair further than this many residual sigmas is dropped [-]
     min_climb_rate_m_s: float = 0.15  # vertical speed that makes a pair interval "vertical motion" [m/s]
     max_tilt_rad: float = math.radians(20.0)  # range readings beyond this tilt are not used [rad]
+    # "range": the paper's h_i, range heights interpolated at the frame times. "filter": the
+    # camera height of the range-aided INS at the frame times, used only between two accepted
+    # range readings: the same metric source, with the IMU smoothing the sonar's 1 cm noise.
+    height_source: str = "filter"
+    end_frames: int = 5  # frames averaged at each end of a pair (1 = the paper's single frames) [-]
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from .config import Config
 from .dataset import Calibration, Dataset
 from .errors import FilterError, InputError
 from .eskf import Eskf, Idx, check_unit_quaternion
-from .frames import R_WV_from_frame, VoAnchor, average_rotation
+from .frames import R_WV_from_frame, VoAnchor
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats
 from .models.mag import mag_heading_model
 from .models.range_height import range_height_model, tilt_cosine
@@ -44,7 +44,8 @@ class _ScaleFrame:
     t_s: float
     p_VC: np.ndarray
     R_VC: np.ndarray
-    h_C: float | None = None  # camera height over ground from the range sensor [m]
+    z_filter: float = 0.0  # camera height in W from the range-aided filter at t_s [m]
+    h_C: float | None = None  # camera height used for the pair [m]; None until known valid
 
 
 @dataclass
@@ -63,7 +64,7 @@ class Estimator:
     scale_value: float | None = None
     fusing_since_s: float | None = None
     _frames: list[_ScaleFrame] = field(default_factory=list)
-    _R_WV_samples: list[np.ndarray] = field(default_factory=list)
+    _first: tuple | None = None  # (t, R_WB, p_WB, p_VC, R_VC) of the segment's first frame
     _last_range: tuple[float, float | None] | None = None
     _segment: int | None = None
     fixed_vo_frame: tuple[float, np.ndarray] | None = None  # (lambda, T_WV) known by calibration
@@ -136,32 +137,43 @@ class Estimator:
         t_prev, h_prev = self._last_range
         for fr in self._frames:
             if fr.h_C is None and t_prev <= fr.t_s <= t_s and h_prev is not None and h_C is not None:
-                a = (fr.t_s - t_prev) / (t_s - t_prev) if t_s > t_prev else 0.0
-                fr.h_C = (1 - a) * h_prev + a * h_C
+                if self.cfg.scale.height_source == "filter":
+                    fr.h_C = fr.z_filter
+                else:
+                    a = (fr.t_s - t_prev) / (t_s - t_prev) if t_s > t_prev else 0.0
+                    fr.h_C = (1 - a) * h_prev + a * h_C
         self._make_pairs(t_s)
 
     def _make_pairs(self, t_now: float) -> None:
-        """Pairs of frames ``pair_dt_s`` apart with range heights at both ends (DESIGN.md section 6)."""
+        """Pairs ``pair_dt_s`` apart with heights at both ends (DESIGN.md section 6). Each end is
+        the mean of ``end_frames`` consecutive frames (VO position and height), which divides
+        the VO's frame-to-frame jitter by sqrt(end_frames) without changing the baseline."""
         frames = self._frames
+        k = max(1, self.cfg.scale.end_frames)
+        stale = t_now - 0.2
         while len(frames) >= 2:
-            first = frames[0]
-            if first.h_C is None and first.t_s < t_now - 0.2:
-                frames.pop(0)  # never got a valid range height (dropout or out of reach)
-                continue
-            if first.h_C is None:
+            if any(f.h_C is None for f in frames[:k]):
+                if any(f.h_C is None and f.t_s < stale for f in frames[:k]):
+                    frames.pop(0)  # never got a valid height (dropout, spurious echo, out of reach)
+                    continue
                 return
-            j = next((i for i, f in enumerate(frames) if f.t_s - first.t_s >= self.cfg.scale.pair_dt_s - 1e-6), None)
-            if j is None:
+            j = next((i for i, f in enumerate(frames) if f.t_s - frames[0].t_s >= self.cfg.scale.pair_dt_s - 1e-6), None)
+            if j is None or len(frames) < j + k:
                 return
-            end = frames[j]
-            if end.h_C is None:
-                if end.t_s < t_now - 0.2:
+            end = frames[j:j + k]
+            if any(f.h_C is None for f in end):
+                if any(f.h_C is None and f.t_s < stale for f in end):
                     frames.pop(0)
                     continue
                 return
-            R_WV = average_rotation(self._R_WV_samples)
-            z = float((R_WV @ (end.p_VC - first.p_VC))[2])
-            self.scale.add(first.t_s, end.t_s, z, end.h_C - first.h_C)
+            start = frames[:k]
+            dp = np.mean([f.p_VC for f in end], axis=0) - np.mean([f.p_VC for f in start], axis=0)
+            dh = float(np.mean([f.h_C for f in end]) - np.mean([f.h_C for f in start]))
+            z = float((self.R_WV_estimate() @ dp)[2])
+            pair = self.scale.add(start[0].t_s, end[0].t_s, z, dh)
+            if pair.used and self.anchor is not None and self.scale.accepted():
+                # later vertical motion re-estimates lambda; T_WV moves with it (DESIGN.md 6, 7)
+                self.scale_value = self.scale.estimate()[0]
             del frames[:j]
 
     # ------------------------------------------------------------ VO
@@ -185,15 +197,20 @@ class Estimator:
         self._segment = segment
         x = self.kf.x
         R_WB = quat_to_rot(x.q_WB)
+        if self._first is None:  # the frame that defines V (identity in ORB-SLAM's output)
+            self._first = (t_s, R_WB, x.p_WB.copy(), np.asarray(p_VC, float), R_VC)
         if self.anchor is None:
-            self._R_WV_samples.append(R_WV_from_frame(R_WB, self.calib.T_BC[:3, :3], R_VC))
-            self._frames.append(_ScaleFrame(t_s, np.asarray(p_VC, float), R_VC))
+            self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
             if not self.scale.accepted():
                 c.unused += 1
                 return
             self.scale_value = self.scale.estimate()[0]
-            self.anchor = VoAnchor.at_frame(R_WB, x.p_WB, self.calib.T_BC, p_VC, average_rotation(self._R_WV_samples), segment)
+            self.anchor = self._anchor_at_first(segment)
             self._frames.clear()
+        elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
+            self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
+            if len(self._frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
+                del self._frames[0]
         if self.fusing_since_s is None:
             self.fusing_since_s = t_s
         p_WC, R_WC = vo_to_world(np.asarray(p_VC, float), R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
@@ -204,12 +221,38 @@ class Estimator:
         else:
             c.gated += 1
 
+    def _scale_frame(self, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray) -> _ScaleFrame:
+        z = float(self.kf.x.p_WB[2] + (R_WB @ self.calib.T_BC[:3, 3])[2])
+        return _ScaleFrame(t_s, np.asarray(p_VC, float), R_VC, z_filter=z)
+
+    def _anchor_at_first(self, segment: int) -> VoAnchor:
+        """``T_WV`` from the segment's first frame (DESIGN.md 7 with k0 = the frame that defines V).
+
+        Deviation from DESIGN.md 7 (k0 = first pose after the scale is accepted): V is the camera
+        frame of the map's first pose, so the filter's attitude there and ``R_BC`` give ``R_WV``
+        with only that frame's VO error (zero for ORB-SLAM, whose first pose is the identity); a
+        later frame would carry its whole VO attitude error (the paper's VO: 3-4 deg) into every
+        fused pose. The lever arm and ``p_VC(k0)`` enter as DESIGN.md 7 writes them.
+        """
+        _, R_WB, p_WB, p_VC, R_VC = self._first
+        R_BC = self.calib.T_BC[:3, :3]
+        return VoAnchor.at_frame(R_WB, p_WB, self.calib.T_BC, p_VC, R_WV_from_frame(R_WB, R_BC, R_VC), segment)
+
+    def R_WV_estimate(self) -> np.ndarray | None:
+        """``R_WV`` as the scale pairs use it: from the first frame of the segment."""
+        if self.anchor is not None:
+            return self.anchor.R_WV
+        if self._first is None:
+            return None
+        _, R_WB, _, _, R_VC = self._first
+        return R_WV_from_frame(R_WB, self.calib.T_BC[:3, :3], R_VC)
+
     def _new_segment(self) -> None:
         """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
         self.anchor = None
+        self._first = None
         self.scale = ScaleEstimator(self.cfg.scale)
         self._frames.clear()
-        self._R_WV_samples.clear()
 
     # ------------------------------------------------------------ magnetometer
 

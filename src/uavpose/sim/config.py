@@ -32,9 +32,10 @@ class ImuSimConfig:
     accelerometer noise density 60 ug/sqrt(Hz), in-run bias stability 15 ug. The four densities
     below are the filter's own defaults (uavpose.config.ImuConfig), reused on purpose.
     Turn-on bias: the datasheet's 1-year bias repeatability (gyro 0.2 deg/s, accelerometer
-    0.03 m/s^2; Xsens quotes up to 0.5 deg/s for the gyro) is a worst case over a year, not one
-    warm turn-on; we draw a modest per-seed turn-on bias equal to the filter's alignment prior
-    (uavpose.config.AlignConfig initial_ba_sigma / initial_bg_sigma), so that prior is honest.
+    0.03 m/s^2; Xsens quotes up to 0.5 deg/s for the gyro) bounds the turn-on bias over a year;
+    read as a 2-sigma bound, one turn-on is drawn per seed with sigma 0.015 m/s^2 and 0.1 deg/s,
+    which is the filter's alignment prior (uavpose.config.AlignConfig initial_ba_sigma /
+    initial_bg_sigma), so that prior is honest.
     """
 
     rate_hz: float = 200.0  # output rate [Hz] (the paper: "MTI300 ... 200 Hz")
@@ -42,8 +43,8 @@ class ImuSimConfig:
     accelerometer_random_walk: float = _FILTER_IMU.accelerometer_random_walk  # [m/s^3/sqrt(Hz)]
     gyroscope_noise_density: float = _FILTER_IMU.gyroscope_noise_density  # [rad/s/sqrt(Hz)] 0.01 deg/s/sqrt(Hz)
     gyroscope_random_walk: float = _FILTER_IMU.gyroscope_random_walk  # [rad/s^2/sqrt(Hz)]
-    acc_turn_on_bias_sigma_m_s2: float = _FILTER_ALIGN.initial_ba_sigma_m_s2  # per axis [m/s^2] (0.003)
-    gyro_turn_on_bias_sigma_rad_s: float = _FILTER_ALIGN.initial_bg_sigma_rad_s  # per axis [rad/s] (0.05 deg/s)
+    acc_turn_on_bias_sigma_m_s2: float = _FILTER_ALIGN.initial_ba_sigma_m_s2  # per axis [m/s^2] (0.015)
+    gyro_turn_on_bias_sigma_rad_s: float = _FILTER_ALIGN.initial_bg_sigma_rad_s  # per axis [rad/s] (0.1 deg/s)
 
 
 @dataclass(frozen=True)
@@ -126,8 +127,10 @@ class VoSimConfig:
     start: str = "takeoff"  # VO starts at "takeoff" (start of the climb) or "zero" (t = 0)
     pos_white_C_m: tuple[float, float, float] = (0.005, 0.005, 0.015)  # x_C, y_C, z_C (optical) [m]
     pos_drift_V_m_sqrt_s: float = 0.005  # isotropic position random walk in V [m/sqrt(s)]
-    pos_slow_C_m: tuple[float, float, float] = (0.60, 0.20, 1.05)  # slow error in C, stationary std [m]
+    pos_slow_C_m: tuple[float, float, float] = (0.58, 0.20, 0.86)  # slow error in C, stationary std [m]
     pos_slow_tau_s: float = 20.0  # time constant of the slow error [s]
+    pos_track_white_m: float = 0.73  # white along-track error at >= track_ref_speed [m]
+    track_ref_speed_m_s: float = 1.5  # horizontal speed at which the along-track error is full [m/s]
     log_scale_drift_sqrt_s: float = 0.0012  # random walk of ln(scale) [1/sqrt(s)] (~1.3 % after 125 s)
     att_white_C_deg: tuple[float, float, float] = (3.55, 3.25, 2.71)  # x_C, y_C, z_C [deg]
     att_drift_C_deg_sqrt_s: tuple[float, float, float] = (0.152, 0.113, 0.124)  # random walk [deg/sqrt(s)]

@@ -49,6 +49,22 @@ def _smooth_markov(n: int, dt_s: float, sigma: np.ndarray, tau_s: float, rng: np
     return lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0) * sigma
 
 
+def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> np.ndarray:
+    """Per-frame std (N, 3) of the white along-track error, in V: along the horizontal direction
+    of travel, ``pos_track_white_m * min(1, |v_h| / track_ref_speed_m_s)``.
+
+    A forward-moving monocular camera resolves its translation along the optical axis worst (the
+    focus of expansion sits in the image, parallax vanishes there); that error grows with the
+    forward motion per frame and is absent in the vertical take-off, whose motion is across the
+    optical axis (large parallax)."""
+    v_h = kin.v_W.copy()
+    v_h[:, 2] = 0.0
+    speed = np.linalg.norm(v_h, axis=1)
+    u = np.divide(v_h, speed[:, None], out=np.zeros_like(v_h), where=speed[:, None] > 1e-6)
+    gain = cfg.pos_track_white_m * np.minimum(1.0, speed / cfg.track_ref_speed_m_s)
+    return (u * gain[:, None]) @ R_WV  # R_WV^T (u gain), row-wise
+
+
 def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.random.Generator) -> tuple[VoStream, np.ndarray]:
     """VO poses at the instants of ``kin`` (its first instant defines V). Returns the stream and
     the true ``T_WV`` (4x4). All draws have fixed shapes (same seed, same bytes)."""
@@ -65,12 +81,17 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
     pos_slow_C = _smooth_markov(n, dt, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_tau_s, rng)
     pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
+    track = rng.standard_normal(n)
+    # V is the camera frame of the first pose: that pose is exact (ORB-SLAM outputs the identity).
+    att_white[0] = 0.0
+    pos_white_C[0] = 0.0
+    pos_track_V = _along_track_error(kin, R_WV, cfg) * track[:, None]
 
     R_err = Rotation.from_rotvec(att_drift) * Rotation.from_rotvec(att_white)
     R_VC_meas = R_VC @ R_err.as_matrix()
     increments = np.diff(p_VC, axis=0, prepend=p_VC[:1])
     p_scaled = np.cumsum(np.exp(log_scale)[:, None] * increments, axis=0) + p_VC[0]
-    p_meas = p_scaled + pos_drift + np.einsum("nij,nj->ni", R_VC, pos_white_C + pos_slow_C)
+    p_meas = p_scaled + pos_drift + pos_track_V + np.einsum("nij,nj->ni", R_VC, pos_white_C + pos_slow_C)
 
     stream = VoStream(
         t_s=kin.t_s,
