@@ -106,18 +106,25 @@ class VoSimConfig:
     is least certain), ~1 cm; (b) a slow, smooth error in C (second-order Gauss-Markov, tau 20 s,
     zero at the first frame), again largest along the optical axis; (c) a small isotropic random
     walk in V; (d) a random walk in log-scale applied to each increment (scale drift, along the
-    direction of travel). Not "white ~half": white jitter of the table's size (~1 m, 0.35 m of it
-    vertical through the 20 deg tilt) would swamp the 0.34 m height changes of the take-off pairs
-    and bias the paper's own scale estimate low (measured: lambda 6.4 instead of 18.3); ORB-SLAM's
-    frame-to-frame jitter is centimetres. Pure random walks would make the RMSE vary +-70 %
-    between seeds; the bounded tau = 20 s error keeps it near +-45 % per seed while its 0.5 s
-    increments stay ~1 cm, so the take-off scale comes out within ~2.5 % (seeds 0-5).
+    direction of travel); (e) white noise along the horizontal direction of travel, full at
+    >= 1.5 m/s and zero while hovering or climbing (a forward-moving camera resolves its forward
+    translation worst: the focus of expansion is in the image; the take-off's vertical motion is
+    across the optical axis). The first pose is exact (V is defined by it; ORB-SLAM outputs the
+    identity there).
+    Split between fast and slow error, from the paper itself: its fusion removed 27 % of the VO's
+    y error variance (1 - (0.995/1.167)^2) and none of x (fused x 0.495 > ORB-SLAM 0.473), so
+    (e) carries about 27 % of the y variance (0.73 m at full speed, ~0.6 m RMS over the flight)
+    and (b) the rest. Not "white ~half": white jitter of the table's size in every direction
+    (~1 m, 0.35 m of it vertical through the 20 deg tilt) would swamp the 0.34 m height changes
+    of the take-off pairs and bias the paper's own scale estimate low (measured: lambda 6.4
+    instead of 18.3); ORB-SLAM's frame-to-frame jitter is centimetres. Pure random walks would
+    make the RMSE vary +-70 % between seeds; the bounded tau = 20 s error keeps it near +-45 %.
     x RMSE < y RMSE because the flight runs mostly north (y) with the camera looking forward:
-    the optical-axis error (b) and the scale drift (d) are along-track.
+    the optical-axis errors (b, e) and the scale drift (d) are along-track.
     Position error is NOT coupled to attitude error (a real VO's heading drift would bend its
     path; this emulator keeps the two independent so each can be sized from the table).
-    Measured (vo_alone_rmse, paper-outdoor): 40 seeds x 0.480 m, y 1.142 m, roll 2.93, pitch
-    3.86, yaw 3.36 deg; seeds 0-9 x 0.493 m, y 1.005 m, roll 2.95, pitch 3.76, yaw 3.43 deg.
+    Measured (vo_alone_rmse: true lambda and T_WV, paper-outdoor, 40 seeds): x 0.471 m,
+    y 1.185 m, roll 2.93, pitch 3.86, yaw 3.36 deg; seeds 0-9: x 0.482 m, y 1.073 m.
     Latency: 40 ms image-to-pose (ORB-SLAM tracking at 25 Hz on a small on-board computer).
     """
 
@@ -218,6 +225,7 @@ def noise_free(config: SimConfig) -> SimConfig:
             pos_white_C_m=(0.0, 0.0, 0.0),
             pos_drift_V_m_sqrt_s=0.0,
             pos_slow_C_m=(0.0, 0.0, 0.0),
+            pos_track_white_m=0.0,
             log_scale_drift_sqrt_s=0.0,
             att_white_C_deg=(0.0, 0.0, 0.0),
             att_drift_C_deg_sqrt_s=(0.0, 0.0, 0.0),
