@@ -52,6 +52,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval(args: argparse.Namespace) -> int:
+    import json
+
+    from .eval.compare import compare, format_comparison
+    from .io.atomic import atomic_write_text
+
+    if args.labels and len(args.labels) != len(args.est):
+        raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
+    result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset)
+    print(format_comparison(result))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(result, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .eval.report import write_report
+
+    print(f"wrote {write_report(args.run_dir)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
     p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
@@ -67,6 +90,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
     s.set_defaults(func=cmd_simulate)
+    e = sub.add_parser("eval", help="compare trajectories with ground truth: ATE, RPE, Table 2")
+    e.add_argument("est", nargs="+", help="estimated trajectories (TUM, EuRoC csv, KITTI, ORB-SLAM3)")
+    e.add_argument("--gt", required=True, help="ground-truth trajectory")
+    e.add_argument("--align", default="se3", choices=["se3", "sim3", "posyaw", "origin", "none"])
+    e.add_argument("--labels", nargs="+", help="one label per estimate")
+    e.add_argument("--max-gap", type=float, default=0.01, help="association: largest time gap [s]")
+    e.add_argument("--offset", type=float, default=0.0, help="association: time offset added to the estimate [s]")
+    e.add_argument("--json", help="also write the result as JSON")
+    e.set_defaults(func=cmd_eval)
+    r = sub.add_parser("report", help="write RUN_DIR/report.html from a run folder")
+    r.add_argument("run_dir")
+    r.set_defaults(func=cmd_report)
     return p
 
 
