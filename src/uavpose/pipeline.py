@@ -336,7 +336,8 @@ def run_pipeline(
     out_ba = np.empty((n_out, 3)); out_bg = np.empty((n_out, 3)); out_sd = np.empty((n_out, 15))
     k = k_start
     snapshots: list[tuple[float, np.ndarray, np.ndarray]] = []
-    for t_ev, kind, idx in events:
+    names = ("range", "vo", "mag")
+    for n_done, (t_ev, kind, idx) in enumerate(events):
         k_end = int(np.searchsorted(imu.t_s, t_ev, side="right"))  # IMU first on ties
         if k_end > k:
             o = est.push_imu_batch(imu.t_s[k:k_end], imu.gyro_rad_s[k:k_end], imu.acc_m_s2[k:k_end])
@@ -345,7 +346,10 @@ def run_pipeline(
             out_ba[sl], out_bg[sl] = kf.x.b_a, kf.x.b_g
             out_sd[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
             k = k_end
-        if k >= len(imu):
+        if k >= len(imu):  # after the last IMU sample: nothing to propagate with; counted
+            for _, kind_left, _ in events[n_done:]:
+                est.counts[names[kind_left]].read += 1
+                est.counts[names[kind_left]].unused += 1
             break
         kf.predict_to(t_ev, imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
         try:
@@ -357,7 +361,7 @@ def run_pipeline(
             else:
                 est.push_mag(t_ev, ds.mag.field_B[idx])
         except FilterError:
-            est.counts[("range", "vo", "mag")[kind]].dropped += 1
+            est.counts[names[kind]].dropped += 1
         if not snapshots or t_ev - snapshots[-1][0] >= cfg.filter.snapshot_period_s:
             snapshots.append((t_ev, kf.x.as_vector(), kf.P.copy()))
     if k < len(imu):

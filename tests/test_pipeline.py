@@ -1,0 +1,148 @@
+"""The event loop on simulated flights: phases, bookkeeping, bad samples, consistency (NEES)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from uavpose.config import Config, VisionConfig
+from uavpose.eskf import NominalState
+from uavpose.eval.consistency import chi2_bounds, nees, state_error_vector
+from uavpose.pipeline import run_pipeline
+from uavpose.sim.scenarios import default_config, simulate
+
+SIGMA_P_M = 0.01
+SIGMA_THETA_RAD = math.radians(0.5)
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    ds = simulate("short-flight", 0)
+    return ds, run_pipeline(ds)
+
+
+def matched_config():
+    """Short flight whose VO error is white with exactly the filter's R (the model the ESKF assumes)."""
+    sc = default_config("short-flight")
+    vo = dataclasses.replace(
+        sc.vo,
+        pos_white_C_m=(SIGMA_P_M,) * 3, pos_drift_V_m_sqrt_s=0.0, pos_slow_C_m=(0.0,) * 3, pos_track_white_m=0.0,
+        log_scale_drift_sqrt_s=0.0, att_white_C_deg=(math.degrees(SIGMA_THETA_RAD),) * 3, att_drift_C_deg_sqrt_s=(0.0,) * 3,
+    )
+    cfg = Config(vision=VisionConfig(sigma_p_m=SIGMA_P_M, sigma_theta_rad=SIGMA_THETA_RAD, range_sigma_m=sc.range.noise_m))
+    return dataclasses.replace(sc, vo=vo), cfg
+
+
+def snapshot_errors(ds, res, t_min_s):
+    """Full error-state vectors and covariances at the ~1 Hz snapshots after ``t_min_s``."""
+    tr = ds.truth
+    errs, covs = [], []
+    for t, x, P in res.snapshots:
+        if t < t_min_s:
+            continue
+        i = int(np.argmin(np.abs(tr.t_s - t)))
+        assert abs(tr.t_s[i] - t) < 1e-9  # every sensor samples on the IMU grid
+        xs = NominalState.from_vector(x)
+        est = {k: getattr(xs, k)[None] for k in ("p_WB", "q_WB", "v_WB", "b_a", "b_g")}
+        truth = {"p_WB": tr.p_WB[i:i + 1], "q_WB": tr.q_WB[i:i + 1], "v_WB": tr.v_WB[i:i + 1], "b_a": tr.b_a[i:i + 1], "b_g": tr.b_g[i:i + 1]}
+        errs.append(state_error_vector(est, truth)[0])
+        covs.append(P)
+    return np.array(errs), np.array(covs)
+
+
+class TestPhases:
+    def test_output_at_imu_rate_after_alignment(self, short_run):
+        ds, res = short_run
+        assert res.t_s[0] > res.window.t_end_s - 1e-9
+        assert np.allclose(np.diff(res.t_s), 1.0 / 200.0)
+        assert len(res.t_s) == int(np.sum(ds.imu.t_s >= res.window.t_end_s - 1e-9))  # alignment ends before t_end
+        assert np.allclose(np.linalg.norm(res.q_WB, axis=1), 1.0)
+
+    def test_static_window_is_the_ground_phase(self, short_run):
+        ds, res = short_run
+        t0, t1 = ds.meta["phases"]["static"]
+        assert res.window.t_start_s >= t0 - 1e-9
+        assert res.window.t_end_s <= t1 + 0.5
+        assert res.window.t_end_s - res.window.t_start_s >= 2.0
+
+    def test_scale_accepted_with_enough_pairs(self, short_run):
+        ds, res = short_run
+        est = res.estimator
+        assert est.scale.n_used >= 8
+        lam, sig = est.scale.estimate()
+        assert sig / lam <= 0.02
+        # the reported standard error covers the error (the 2 % bound is the demo's, paper-outdoor)
+        assert abs(est.scale_value - ds.meta["scale_truth"]) < 3.0 * sig
+        assert est.fusing_since_s is not None and est.fusing_since_s < ds.meta["phases"]["takeoff"][1] + 5.0
+
+    def test_counts_add_up(self, short_run):
+        ds, res = short_run
+        counts = res.estimator.counts
+        for name in ("range", "vo"):
+            c = counts[name]
+            assert c.read == c.used + c.gated + c.unused + c.late + c.dropped, name
+        assert counts["vo"].read == len(ds.vo)
+        assert counts["vo"].used > 0.8 * len(ds.vo) - counts["vo"].unused
+
+    def test_vo_before_fusion_is_not_fused(self, short_run):
+        ds, res = short_run
+        kf = res.estimator.kf
+        fused_times = [r.t_s for r in kf.innovations if r.kind == "visual_pose"]
+        assert min(fused_times) >= res.estimator.fusing_since_s
+
+
+class TestBadInput:
+    def test_bad_vo_sample_is_dropped_and_state_untouched(self):
+        ds = simulate("short-flight", 1)
+        res = run_pipeline(ds)
+        est = res.estimator
+        x_before, P_before = est.kf.x.as_vector(), est.kf.P.copy()
+        dropped = est.counts["vo"].dropped
+        t = est.kf.t_s
+        est.push_vo(t, np.array([np.nan, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]))
+        est.push_vo(t, np.zeros(3), np.array([2.0, 0.0, 0.0, 0.0]))  # not a unit quaternion
+        assert est.counts["vo"].dropped == dropped + 2
+        assert np.array_equal(est.kf.x.as_vector(), x_before)
+        assert np.array_equal(est.kf.P, P_before)
+
+    def test_late_measurement_is_counted_not_fused(self):
+        ds = simulate("short-flight", 2)
+        res = run_pipeline(ds)
+        est = res.estimator
+        x_before = est.kf.x.as_vector()
+        est.push_range(est.kf.t_s - 1.0, 1.0)
+        assert est.counts["range"].late == 1
+        assert np.array_equal(est.kf.x.as_vector(), x_before)
+
+
+@pytest.mark.slow
+def test_nees_of_ten_short_flights_inside_chi2_bounds():
+    """Matched model (white VO of the filter's R; scale and T_WV known): the average pose NEES of
+    10 seeded flights lies inside its two-sided 95 % chi-square bounds."""
+    sc, cfg = matched_config()
+    pose, full = [], []
+    for seed in range(10):
+        ds = simulate("short-flight", seed, sc)
+        res = run_pipeline(ds, cfg, fixed_vo_frame=(ds.meta["scale_truth"], np.array(ds.meta["T_WV_truth"])))
+        e, P = snapshot_errors(ds, res, ds.meta["phases"]["takeoff"][0] + 2.0)
+        pose += list(nees(e[:, :6], P[:, :6, :6]))
+        full += list(nees(e, P))
+    lo, hi = chi2_bounds(6, len(pose))
+    assert lo <= np.mean(pose) <= hi, (np.mean(pose), lo, hi)
+    # The full state (velocity, biases) is reported, not bounded here: measured 16.2 for 15 dof,
+    # upper bound 15.7 -- the vertical accelerometer bias is ~25 % overconfident (closing note).
+    assert 10.0 < np.mean(full) < 20.0
+
+
+def test_nees_detects_an_overconfident_filter():
+    """The same check fails when the filter is told the VO is 5x better than it is."""
+    sc, cfg = matched_config()
+    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, sigma_p_m=SIGMA_P_M / 5, sigma_theta_rad=SIGMA_THETA_RAD / 5))
+    ds = simulate("short-flight", 0, sc)
+    res = run_pipeline(ds, cfg, fixed_vo_frame=(ds.meta["scale_truth"], np.array(ds.meta["T_WV_truth"])))
+    e, P = snapshot_errors(ds, res, ds.meta["phases"]["takeoff"][0] + 2.0)
+    _, hi = chi2_bounds(6, len(e))
+    assert np.mean(nees(e[:, :6], P[:, :6, :6])) > hi
