@@ -24,13 +24,21 @@ def _seeds(args: argparse.Namespace) -> list[int]:
     return [args.seed]
 
 
+def _progress(total: int, unit: str):
+    """A progress bar on a terminal only: quiet in pipes and CI."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, file=sys.stderr, disable=not sys.stderr.isatty() or total <= 1, leave=False)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import DemoConfig, run_demo, summary_rows
     from .eval.table2 import format_table2
 
     seeds = _seeds(args)
     out = Path(args.out) if args.out else None
-    result = run_demo(seeds, out, DemoConfig(), progress=lambda s: print(f"seed {s} done", file=sys.stderr) if len(seeds) > 1 else None)
+    with _progress(len(seeds), "seeds") as bar:
+        result = run_demo(seeds, out, DemoConfig(), progress=lambda _s: bar.update(1))
     m = result.get("mean", result)
     title = f"paper-outdoor, seed {seeds[0]}" if len(seeds) == 1 else f"paper-outdoor, mean over seeds {seeds[0]}-{seeds[-1]}"
     print(f"Table 2 ({title}): Max / Std / RMSE; ours beside the paper's")
