@@ -215,8 +215,10 @@ class Eskf:
         acc = np.ascontiguousarray(acc_m_s2, dtype=float)
         if len(t_s) == 0:
             return {"p": np.empty((0, 3)), "q": np.empty((0, 4)), "v": np.empty((0, 3)), "P_diag": np.empty((0, 15))}
-        if not (np.isfinite(gyro).all() and np.isfinite(acc).all() and np.isfinite(t_s).all()):
-            raise InputError("imu: non-finite sample in batch")
+        for name, a in (("t_s", t_s), ("gyro_rad_s", gyro), ("acc_m_s2", acc)):
+            bad = ~np.isfinite(a)
+            if bad.any():
+                raise InputError(f"imu.{name}: non-finite value in sample {int(np.argwhere(bad)[0][0])} of the batch")
         dts = np.diff(np.concatenate([[self.t_s], t_s]))
         if (dts <= 0).any():
             k = int(np.argmax(dts <= 0))

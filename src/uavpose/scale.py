@@ -54,9 +54,11 @@ class ScaleEstimator:
     def add(self, t0_s: float, t1_s: float, z: float, h: float) -> ScalePair:
         """Gate and record a pair; returns it with ``used`` and the reason when not."""
         reason = ""
-        if abs(h) < self.cfg.min_dh_m:
+        if not (np.isfinite(z) and np.isfinite(h)):
+            reason = "non-finite pair"
+        elif abs(h) < self.cfg.min_dh_m:
             reason = "small height change"
-        elif abs(z) <= 0.0 or not np.isfinite(z) or not np.isfinite(h):
+        elif abs(z) <= 0.0:
             reason = "no visual change"
         elif np.sign(z) != np.sign(h):
             reason = "opposite signs"
