@@ -83,6 +83,40 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import run_recording
+
+    s = run_recording(args.input, Path(args.out), vo=args.vo, gt=args.gt, range_path=args.range,
+                      config_path=args.config, align_window=tuple(args.align_window) if args.align_window else None,
+                      vo_format=args.vo_format, calib_path=args.calib, overwrite=args.overwrite)
+    w = s["alignment"]["window_since_first_imu_s"]
+    print(f"aligned on [{w[0]:.2f}, {w[1]:.2f}] s since the first IMU stamp; {s['output']['poses']} poses "
+          f"at {s['output']['rate_hz']:.1f} Hz")
+    sc = s["scale"]
+    if sc["estimate"] is not None:
+        sig = "n/a" if sc["sigma"] is None else f"{sc['sigma']:.4f}"
+        print(f"scale: {sc['estimate']:.4f} +- {sig} from {sc['pairs']} pairs ({'accepted' if sc['accepted'] else 'not accepted'})")
+    if "metrics" in s:
+        print(f"ATE (SE(3)-aligned, no scale correction): {s['metrics']['ate_se3_rmse_m']:.4f} m")
+    if s["simulated_streams"]:
+        print(f"SIMULATED streams: {', '.join(s['simulated_streams'])}")
+    if s.get("report_error"):
+        print(f"report.html not written: {s['report_error']}", file=sys.stderr)
+    print(f"wrote {args.out}/trajectory.tum, states.csv, summary.json, config.yaml, report.html")
+    return 0
+
+
+def cmd_augment(args: argparse.Namespace) -> int:
+    from .augment import augment
+
+    if not (args.range or args.mag):
+        raise UavposeError("augment: give --range and/or --mag")
+    s = augment(args.input, Path(args.out), range=args.range, mag=args.mag, seed=args.seed, gt=args.gt,
+                overwrite=args.overwrite)
+    print(f"wrote {args.out}/mav0 with {s['SIMULATED']} (from the ground truth; seed {args.seed})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
     p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
@@ -98,6 +132,28 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
     s.set_defaults(func=cmd_simulate)
+    r = sub.add_parser("run", help="fuse a recording (ASL folder, ROS bag, ULog); write the run folder")
+    r.add_argument("input", help="ASL folder, ROS 1 .bag, ROS 2 bag folder or PX4 .ulg")
+    r.add_argument("--out", required=True, help="output folder (trajectory.tum, states.csv, summary.json, ...)")
+    r.add_argument("--vo", help="external VO trajectory: camera poses in V, any scale (TUM, ORB-SLAM3, KITTI, EuRoC csv)")
+    r.add_argument("--vo-format", default="auto", choices=("auto", "tum", "orbslam3", "kitti", "euroc_gt"))
+    r.add_argument("--gt", help="ground truth trajectory file (else the recording's own)")
+    r.add_argument("--range", help="an ASL range0 folder (data.csv + sensor.yaml) to add")
+    r.add_argument("--config", help="estimator config YAML (missing keys keep their defaults)")
+    r.add_argument("--calib", help="an ASL folder whose sensor.yaml files give the calibration (bags carry none)")
+    r.add_argument("--align-window", nargs=2, type=float, metavar=("T0", "T1"),
+                   help="static window for alignment, seconds since the first IMU stamp")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    r.set_defaults(func=cmd_run)
+    a = sub.add_parser("augment", help="add SIMULATED range/magnetometer streams to a recording from its truth")
+    a.add_argument("input", help="ASL folder, ROS bag or ULog with ground truth (or --gt)")
+    a.add_argument("--out", required=True, help="output ASL folder (DIR/mav0/...)")
+    a.add_argument("--range", action="store_true", help="add a simulated downward range sensor (range0)")
+    a.add_argument("--mag", action="store_true", help="add a simulated magnetometer (mag0)")
+    a.add_argument("--gt", help="ground truth file when the recording has none")
+    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    a.set_defaults(func=cmd_augment)
     e = sub.add_parser("eval", help="compare trajectories with ground truth: ATE, RPE, Table 2")
     e.add_argument("est", nargs="+", help="estimated trajectories (TUM, EuRoC csv, KITTI, ORB-SLAM3)")
     e.add_argument("--gt", required=True, help="ground-truth trajectory")

@@ -326,7 +326,11 @@ def run_pipeline(
     imu = ds.imu
     k_start = int(np.searchsorted(imu.t_s, kf.t_s, side="right"))
     ins_alone = _ins_alone(kf, imu, k_start)
-    events = _measurement_events(ds, kf.t_s, with_mag=est.use_mag_heading)
+    events = _measurement_events(ds, kf.t_s, with_mag=est.use_mag_heading, vo_from=window.t_start_s)
+    if ds.vo is not None:  # VO poses before the static window: the body was elsewhere, not usable
+        n_early = int((ds.vo.t_s < window.t_start_s).sum())
+        est.counts["vo"].read += n_early
+        est.counts["vo"].unused += n_early
     if ds.mag is not None and not est.use_mag_heading:  # not fused after alignment: counted, not split for
         n_mag = int((ds.mag.t_s > kf.t_s).sum())
         est.counts["mag"].read += n_mag
@@ -376,14 +380,16 @@ def run_pipeline(
                      _vo_world(ds, est), snapshots)
 
 
-def _measurement_events(ds: Dataset, t_from: float, with_mag: bool = True) -> list[tuple[float, int, int]]:
-    """(time, kind, index) of every measurement after ``t_from``, in time order; VO before
-    ``t_from`` (kept from before alignment) enters at ``t_from``."""
+def _measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
+                        vo_from: float = -np.inf) -> list[tuple[float, int, int]]:
+    """(time, kind, index) of every measurement after ``t_from``, in time order; VO from
+    ``vo_from`` (the static window's start) to ``t_from``, kept from before the filter starts,
+    enters at ``t_from``: the body is still in the window, so the pose there is the pose then."""
     ev: list[tuple[float, int, int]] = []
     if ds.range is not None:
         ev += [(float(t), 0, i) for i, t in enumerate(ds.range.t_s) if t > t_from]
     if ds.vo is not None:
-        ev += [(max(float(t), t_from), 1, i) for i, t in enumerate(ds.vo.t_s)]
+        ev += [(max(float(t), t_from), 1, i) for i, t in enumerate(ds.vo.t_s) if t >= vo_from]
     if ds.mag is not None and with_mag:
         ev += [(float(t), 2, i) for i, t in enumerate(ds.mag.t_s) if t > t_from]
     ev.sort(key=lambda e: (e[0], e[1], e[2]))

@@ -1,0 +1,339 @@
+"""``uavpose run``: a real recording through the pipeline, and its run folder (issue 3, item 2).
+
+:func:`run_recording` reads the recording (ASL folder, ROS bag or ULog), adds what the flags give
+(an external VO trajectory, ground truth, a range stream, a calibration), resolves the config,
+runs :func:`uavpose.pipeline.run_pipeline` and writes the files :mod:`uavpose.eval.run_files`
+describes, plus ``summary.json``, ``metrics.json`` (with truth) and ``report.html``.
+
+Conventions (documented here once):
+
+- **Time.** Inside, seconds since the dataset's epoch ``t0_ns``. Written files (``trajectory.tum``,
+  ``groundtruth.tum``, the ``t`` column of the csv files) carry the recording's absolute time,
+  ``t0_ns * 1e-9 + t_s``, printed exactly from the int64 stamps, so evo associates our TUM output
+  with the truth files of the dataset as they are. ``--align-window T0 T1`` is in seconds since
+  the first IMU stamp.
+- **External VO** (TUM, ORB-SLAM3, KITTI with times, EuRoC csv; :func:`uavpose.io.read_trajectory`):
+  camera poses in V, arbitrary scale, on the recording's clock (TUM files of ORB-SLAM2 hold
+  absolute seconds; they are put on the dataset's epoch).
+- **IMU noise.** The recording's own noise densities (``imu0/sensor.yaml``, Kalibr) replace the
+  filter's default ``imu`` section unless the ``--config`` file has an ``imu`` section.
+- **Range axis.** From ``calib.T_BR``; without one, from gravity in the static window: +z_R along
+  the mean specific force's opposite ``-f/|f|`` (the downward direction in B at alignment), lever
+  arm zero.
+- **Truth frame for Table 2.** The truth is put in W by W's own definition (origin and yaw of the
+  body at alignment, DESIGN.md 2): the translation and the rotation about z that map the truth's
+  pose at the filter's first output onto the estimate's; the Table 2 blocks of fused, VO and INS
+  are then taken without further alignment (as ``demo``). ``ate_se3_rmse_m`` is the SE(3)
+  Umeyama-aligned ATE of the fused trajectory, no scale correction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .align import StaticWindow, find_static_window
+from .augment import interpolate_poses, truth_from_file
+from .config import Config, ImuConfig, dump_yaml, load_yaml
+from .dataset import Calibration, Dataset, RangeStream, Truth, VoStream
+from .errors import InputError, UavposeError
+from .eval.alignment import align
+from .eval.association import associate_trajectories
+from .eval.metrics import ate
+from .eval.table2 import table2_blocks
+from .eval.trajectory import Trajectory
+from .geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
+from .io import read_dataset, read_trajectory
+from .io.assemble import to_seconds
+from .pipeline import RunResult, run_pipeline
+from .run_output import write_run_folder
+
+
+def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())) and not overwrite:
+        raise InputError(f"{out_dir}: exists already and is not empty (pass --overwrite to replace it)")
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    """The calibration of an ASL folder (``sensor.yaml`` files; data files optional)."""
+    from .io.asl import read_asl
+
+    return read_asl(path, images=False, require_imu=False).calib
+
+
+def read_input(input_path: str | Path, calib: Calibration | None) -> Dataset:
+    """The recording; ``calib`` (when given) replaces what the recording carries."""
+    from .io import dataset_format
+
+    path = Path(input_path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file or folder")
+    fmt = dataset_format(path)
+    if fmt == "asl":
+        ds = read_dataset(path)
+        return ds if calib is None else dataclasses.replace(ds, calib=calib)
+    return read_dataset(path, calib=calib) if calib is not None else read_dataset(path)
+
+
+def vo_from_file(path: str | Path, t0_ns: int, fmt: str = "auto") -> tuple[VoStream, dict]:
+    """An external VO trajectory (camera poses in V) as a :class:`VoStream` on the epoch ``t0_ns``."""
+    traj = read_trajectory(path, fmt=fmt)
+    if traj.t0_ns is None:
+        raise InputError(f"{path}: VO trajectory without time stamps (a KITTI file needs its times file)")
+    traj = traj.with_epoch(t0_ns)
+    try:
+        return VoStream(traj.t_s, traj.p, traj.q_wxyz), dict(traj.report)
+    except InputError as e:
+        raise InputError(f"{path}: {e}") from e
+
+
+def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, dict]:
+    """An ASL ``range0`` folder (or its ``data.csv``): stream, sensor.yaml content, read report."""
+    from .io.asl import _read_range  # the ASL reader's range0 parser (data.csv + sensor.yaml)
+
+    p = Path(path)
+    folder = p.parent if p.is_file() else p
+    if p.is_file() and p.name != "data.csv":
+        raise InputError(f"{p}: --range takes an ASL range0 folder or its data.csv")
+    if not (folder / "data.csv").is_file():
+        raise InputError(f"{folder}: no data.csv (expected an ASL range0 folder)")
+    reports: dict = {}
+    raw, sensor = _read_range(folder, reports)
+    try:
+        stream = RangeStream(to_seconds(raw["t_ns"], t0_ns), raw["range_m"])
+    except InputError as e:
+        raise InputError(f"{folder / 'data.csv'}: {e}") from e
+    return stream, sensor, reports.get("range0", {})
+
+
+def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config, str]:
+    """The config and where its IMU noise came from (module docstring)."""
+    cfg = load_yaml(Config, config_path) if config_path is not None else Config()
+    raw = (yaml.safe_load(Path(config_path).read_text()) or {}) if config_path is not None else {}
+    n = ds.calib.imu_noise
+    if "imu" in raw:
+        return cfg, f"config file {config_path}"
+    if n is None:
+        return cfg, "filter defaults (the recording gives no IMU noise)"
+    imu = dataclasses.replace(cfg.imu, accelerometer_noise_density=n.accelerometer_noise_density,
+                              accelerometer_random_walk=n.accelerometer_random_walk,
+                              gyroscope_noise_density=n.gyroscope_noise_density,
+                              gyroscope_random_walk=n.gyroscope_random_walk, rate_hz=n.rate_hz)
+    return dataclasses.replace(cfg, imu=imu), "the recording's IMU calibration"
+
+
+def static_window(ds: Dataset, cfg: Config, align_window: tuple[float, float] | None) -> StaticWindow:
+    """``--align-window`` (seconds since the first IMU stamp) on the dataset clock, or detected."""
+    if align_window is None:
+        return find_static_window(ds.imu, cfg)
+    t0, t1 = (float(v) for v in align_window)
+    t_imu = ds.imu.t_s
+    span = float(t_imu[-1] - t_imu[0])
+    if not (0.0 <= t0 < t1 <= span):
+        raise InputError(f"--align-window: need 0 <= T0 < T1 <= {span:.3f} s (seconds since the first IMU "
+                         f"stamp), got {t0} {t1}")
+    return StaticWindow(t0 + float(t_imu[0]), t1 + float(t_imu[0]))
+
+
+def range_axis_from_gravity(ds: Dataset, window: StaticWindow) -> np.ndarray:
+    """``T_BR`` with +z_R along ``-f/|f|`` (down in B) over the static window; lever arm zero."""
+    i0, i1 = np.searchsorted(ds.imu.t_s, [window.t_start_s, window.t_end_s])
+    f = ds.imu.acc_m_s2[i0:max(i1, i0 + 1)].mean(axis=0)
+    z_R = -f / np.linalg.norm(f)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z_R[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x_R = np.cross(helper, z_R)
+    x_R /= np.linalg.norm(x_R)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x_R, np.cross(z_R, x_R), z_R])
+    return T
+
+
+def _yaw_about_z(R: np.ndarray) -> float:
+    """Angle of the rotation about z closest to ``R`` (Frobenius)."""
+    return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
+
+
+def truth_in_world(truth: Truth, res: RunResult) -> Trajectory:
+    """The truth moved into W at the filter's first output (module docstring)."""
+    p_G, R_G = interpolate_poses(truth, res.t_s[:1])
+    yaw = _yaw_about_z(quat_to_rot(res.q_WB[0]) @ R_G[0].T)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R_WG = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    t_WG = res.p_WB[0] - R_WG @ p_G[0]
+    R_WB = np.einsum("ij,njk->nik", R_WG, quats_to_rots(truth.q_WB))
+    return Trajectory(truth.t_s, truth.p_WB @ R_WG.T + t_WG, rots_to_quats(R_WB))
+
+
+def metrics_blocks(truth_W: Trajectory, truth: Truth, res: RunResult) -> dict:
+    """Table 2 blocks (fused, VO, INS) against the truth in W, and the SE(3)-aligned ATE."""
+    fused = Trajectory(res.t_s, res.p_WB, res.q_WB)
+    out: dict = {"table2": {"fused": table2_blocks(fused, truth_W)}}
+    ins = res.ins_alone
+    out["table2"]["ins"] = table2_blocks(Trajectory(ins["t_s"], ins["p_WB"], ins["q_WB"]), truth_W)
+    if res.vo_world is not None:
+        vo = res.vo_world
+        keep = vo["t_s"] >= res.t_s[0]
+        if keep.any():
+            out["table2"]["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth_W)
+    est_a, gt_a = associate_trajectories(fused, Trajectory(truth.t_s, truth.p_WB, truth.q_WB), max_gap_s=0.01)
+    a = ate(align(est_a, gt_a, "se3")[0], gt_a)
+    out["ate_se3_rmse_m"] = a["trans"]["rmse"]
+    out["ate_se3"] = a
+    out["ate_associated_poses"] = len(est_a)
+    out["truth_frame"] = "truth moved into W by position and yaw at the filter's first output (uavpose.run docstring)"
+    return out
+
+
+def stream_summary(ds: Dataset, res: RunResult) -> dict:
+    """Per stream: the reader's row counts and what the filter did with each sample.
+
+    ``read`` = samples in the dataset = used + gated + unused + late + dropped. Samples at or
+    before the filter's start (alignment window and before) count as ``unused`` and also as
+    ``before_filter``, except the IMU's window samples, which the alignment used."""
+    est = res.estimator
+    t_start = res.t_s[0] if len(res.t_s) else np.inf
+    reports = ds.meta.get("read_report", {})
+    out: dict = {}
+    n_imu = len(ds.imu)
+    n_before_window = int(np.searchsorted(ds.imu.t_s, res.window.t_start_s))
+    out["imu"] = {"read": n_imu, "used": n_imu - n_before_window, "gated": 0, "unused": n_before_window,
+                  "late": 0, "dropped": 0, "used_alignment": n_imu - n_before_window - est.counts["imu"].used}
+    for name in ("range", "vo", "mag"):
+        stream = getattr(ds, name)
+        if stream is None:
+            continue
+        c = est.counts[name]
+        before = len(stream) - c.read if name != "vo" else 0
+        out[name] = {"read": len(stream), "used": c.used, "gated": c.gated, "unused": c.unused + before,
+                     "late": c.late, "dropped": c.dropped, "before_filter": int((stream.t_s <= t_start).sum())}
+    for key, rep in reports.items():
+        name = {"imu0": "imu", "range0": "range", "vo0": "vo", "mag0": "mag", "state_groundtruth_estimate0": "truth",
+                "cam0": "images"}.get(key, key)
+        out.setdefault(name, {})["file"] = {k: rep[k] for k in ("rows", "used", "malformed", "duplicate", "backwards", "gaps") if k in rep}
+    return out
+
+
+def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
+    """The window (dataset seconds, seconds since the first IMU stamp) and the aligned state."""
+    w = res.window
+    imu0 = float(ds.imu.t_s[0])
+    R = quat_to_rot(res.q_WB[0])
+    rpy = np.degrees(rots_to_rpy(R[None])[0])
+    sd = res.sigma[0]
+    return {"window_s": [w.t_start_s, w.t_end_s], "window_since_first_imu_s": [w.t_start_s - imu0, w.t_end_s - imu0],
+            "roll_deg": float(rpy[0]), "pitch_deg": float(rpy[1]), "yaw_deg": float(rpy[2]),
+            "q_WB": res.q_WB[0].tolist(), "b_a_m_s2": res.b_a[0].tolist(), "b_g_rad_s": res.b_g[0].tolist(),
+            "sigma_theta_deg": np.degrees(sd[3:6]).tolist(), "sigma_b_a_m_s2": sd[9:12].tolist(),
+            "sigma_b_g_rad_s": sd[12:15].tolist(), "used_magnetometer": res.estimator.alignment.used_magnetometer,
+            "yaw_source": "magnetometer" if res.estimator.alignment.used_magnetometer else "none: W's yaw is the body's at alignment"}
+
+
+def scale_summary(res: RunResult) -> dict:
+    est = res.estimator
+    lam, sig = est.scale.estimate()
+    return {"estimate": est.scale_value if est.scale_value is not None else (lam if np.isfinite(lam) else None),
+            "sigma": float(sig) if np.isfinite(sig) else None, "pairs": est.scale.n_used,
+            "pairs_total": len(est.scale.pairs), "accepted": est.scale_value is not None,
+            "fusing_since_s": est.fusing_since_s}
+
+
+def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | None = None,
+                  gt: str | Path | None = None, range_path: str | Path | None = None,
+                  config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
+                  vo_format: str = "auto", calib_path: str | Path | None = None,
+                  overwrite: bool = False) -> dict:
+    """Run a recording and write its run folder; returns the summary (also ``summary.json``).
+
+    The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
+    failed run leaves nothing. ``calib_path``: an ASL folder whose ``sensor.yaml`` files give the
+    calibration (a bag carries none).
+    """
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir, overwrite)
+    calib = read_calibration(calib_path) if calib_path is not None else None
+    ds = read_input(input_path, calib)
+    sources = {"input": str(input_path)}
+    if vo is not None:
+        vo_stream, rep = vo_from_file(vo, ds.t0_ns, vo_format)
+        ds = dataclasses.replace(ds, vo=vo_stream, meta={**ds.meta, "read_report": {**ds.meta.get("read_report", {}), "vo0": rep}})
+        sources["vo"] = str(vo)
+    if gt is not None:
+        ds = dataclasses.replace(ds, truth=truth_from_file(gt, ds.t0_ns))
+        sources["truth"] = str(gt)
+    if range_path is not None:
+        stream, sensor, rep = range_from_folder(range_path, ds.t0_ns)
+        kw = {}
+        if "T_BS" in sensor:
+            from .io.asl_yaml import matrix4
+
+            kw["T_BR"] = matrix4(sensor["T_BS"], f"{range_path}: T_BS")
+        for key, field in (("min_range", "range_min_m"), ("max_range", "range_max_m")):
+            if key in sensor:
+                kw[field] = float(sensor[key])
+        ds = dataclasses.replace(ds, range=stream, calib=dataclasses.replace(ds.calib, **kw),
+                                 meta={**ds.meta, "read_report": {**ds.meta.get("read_report", {}), "range0": rep}})
+        sources["range"] = str(range_path)
+        if sensor.get("simulated") is True:
+            ds.meta["simulated_streams"] = sorted(set(ds.meta.get("simulated_streams", [])) | {"range"})
+    cfg, imu_source = resolve_config(config_path, ds)
+    window = static_window(ds, cfg, align_window)
+    range_axis = "calibration T_BR"
+    if ds.range is not None and ds.calib.T_BR is None:
+        ds = dataclasses.replace(ds, calib=dataclasses.replace(ds.calib, T_BR=range_axis_from_gravity(ds, window)))
+        range_axis = "gravity in the static window (+z_R = -f/|f|, lever arm zero)"
+    res = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
+    summary = _summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
+    truth_W = None
+    if ds.truth is not None:
+        truth_W = truth_in_world(ds.truth, res)
+        summary["metrics"] = metrics_blocks(truth_W, ds.truth, res)
+    _write_atomically(out_dir, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W))
+    return summary
+
+
+def _summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source: str, range_axis: str,
+             align_window) -> dict:
+    sim = sorted(set(ds.meta.get("simulated_streams", [])))
+    return {
+        "dataset": ds.name, "t0_ns": int(ds.t0_ns), "sources": sources,
+        "time": "files carry absolute seconds t0_ns*1e-9 + t_s; t_s below: seconds since t0_ns",
+        "simulated_streams": sim,
+        "SIMULATED": ", ".join(f"{s} SIMULATED" for s in sim) if sim else "none",
+        "output": {"poses": int(len(res.t_s)), "rate_hz": float(1.0 / np.mean(np.diff(res.t_s))) if len(res.t_s) > 1 else 0.0,
+                   "imu_gaps": int(res.imu_gap.sum())},
+        "streams": stream_summary(ds, res),
+        "alignment": {**alignment_summary(res, ds, cfg), "window_given": align_window is not None},
+        "scale": scale_summary(res),
+        "range_axis": range_axis if ds.range is not None else None,
+        "imu_noise_source": imu_source,
+        "updates": {k: vars(v) for k, v in res.estimator.kf.counts.items()},
+    }
+
+
+def _write_atomically(out_dir: Path, write) -> None:
+    """Build the folder under a temporary name beside ``out_dir``, then rename it into place."""
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
+    try:
+        write(tmp)
+        old = None
+        if out_dir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".old", dir=out_dir.parent))
+            os.replace(out_dir, old / "x")
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+__all__ = ["run_recording", "vo_from_file", "range_from_folder", "resolve_config", "truth_in_world",
+           "range_axis_from_gravity", "UavposeError"]
