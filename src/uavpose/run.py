@@ -248,12 +248,13 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
                   gt: str | Path | None = None, range_path: str | Path | None = None,
                   config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
                   vo_format: str = "auto", calib_path: str | Path | None = None,
-                  overwrite: bool = False) -> dict:
+                  overwrite: bool = False, replay: bool = True) -> dict:
     """Run a recording and write its run folder; returns the summary (also ``summary.json``).
 
     The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
     failed run leaves nothing. ``calib_path``: an ASL folder whose ``sensor.yaml`` files give the
-    calibration (a bag carries none).
+    calibration (a bag carries none). ``replay``: the scale phase's output from a second pass
+    with the buffered VO poses (:func:`replay_scale_phase`); False keeps the causal output.
     """
     out_dir = Path(out_dir)
     _check_out_dir(out_dir, overwrite)
@@ -288,14 +289,46 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     if ds.range is not None and ds.calib.T_BR is None:
         ds = dataclasses.replace(ds, calib=dataclasses.replace(ds.calib, T_BR=range_axis_from_gravity(ds, window)))
         range_axis = "gravity in the static window (+z_R = -f/|f|, lever arm zero)"
-    res = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
+    causal = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
+    res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
     summary = _summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
+    mask = replayed.pop("mask") if replayed else None
+    summary["replay"] = replayed or {"replayed": False}
     truth_W = None
     if ds.truth is not None:
         truth_W = truth_in_world(ds.truth, res)
         summary["metrics"] = metrics_blocks(truth_W, ds.truth, res)
-    _write_atomically(out_dir, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W))
+        if res is not causal:
+            summary["metrics"]["ate_se3_rmse_m_causal"] = metrics_blocks(truth_W, ds.truth, causal)["ate_se3_rmse_m"]
+    _write_atomically(out_dir, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W, mask))
     return summary
+
+
+def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunResult, dict | None]:
+    """The scale phase again with the VO poses it buffered, once the scale is known (DESIGN.md 8).
+
+    While the scale is collected no VO pose is fused and the INS with the range drifts (metres in
+    ten seconds with a MEMS IMU). Offline, the poses buffered then are used: a second pass from
+    the same alignment with ``fixed_vo_frame`` = (the scale accepted at ``fusing_since_s``, its
+    ``T_WV``) gives the output before ``fusing_since_s``; from then on the first (causal) pass is
+    kept, with its later re-estimates of the scale. Rows so replaced carry ``flag_replayed``. The
+    counts, scale and innovations in the summary are the causal pass's."""
+    from .run_output import scale_in_use
+
+    est = res.estimator
+    if est.fusing_since_s is None or est.anchor is None or est.anchor.segment != 0 or len(res.t_s) == 0:
+        return res, None
+    lam = scale_in_use(res)[0]
+    lam_acc = float(lam[int(np.argmax(np.isfinite(lam)))])
+    first = run_pipeline(ds, cfg, align_window=(res.window.t_start_s, res.window.t_end_s),
+                         fixed_vo_frame=(lam_acc, est.anchor.T_WV(lam_acc)))
+    sel = res.t_s < est.fusing_since_s
+    if len(first.t_s) != len(res.t_s) or not sel.any():
+        return res, None
+    mix = {name: np.where(sel.reshape((-1,) + (1,) * (getattr(res, name).ndim - 1)), getattr(first, name), getattr(res, name))
+           for name in ("p_WB", "q_WB", "v_WB", "b_a", "b_g", "sigma", "imu_gap")}
+    info = {"replayed": True, "rows": int(sel.sum()), "until_s": est.fusing_since_s, "scale": lam_acc, "mask": sel}
+    return dataclasses.replace(res, **mix), info
 
 
 def _summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source: str, range_axis: str,

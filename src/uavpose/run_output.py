@@ -24,7 +24,7 @@ from .io.atomic import atomic_open, atomic_write_text
 from .io.trajectory import Trajectory, format_seconds, write_tum
 from .pipeline import RunResult
 
-HEALTH_FLAGS = ("imu_gap", "fusing")
+HEALTH_FLAGS = ("imu_gap", "fusing", "replayed")
 
 
 def json_safe(obj: Any) -> Any:
@@ -75,7 +75,7 @@ def scale_in_use(res: RunResult) -> tuple[np.ndarray, np.ndarray]:
     return lam, sig
 
 
-def write_states(path: Path, res: RunResult, t0_ns: int) -> None:
+def write_states(path: Path, res: RunResult, t0_ns: int, replayed: np.ndarray | None = None) -> None:
     """``states.csv``: STATE_COLUMNS then ``flag_imu_gap``, ``flag_fusing``."""
     lam, sig_lam = scale_in_use(res)
     fusing_since = res.estimator.fusing_since_s
@@ -85,12 +85,13 @@ def write_states(path: Path, res: RunResult, t0_ns: int) -> None:
     sd = res.sigma
     numeric = np.column_stack([res.p_WB, res.v_WB, res.q_WB, res.b_a, res.b_g, lam, sd[:, 0:3], sd[:, 3:6],
                                sd[:, 6:9], sd[:, 9:12], sd[:, 12:15], sig_lam])
-    flags = np.column_stack([res.imu_gap, fusing]).astype(int)
+    replayed = np.zeros(len(res.t_s), bool) if replayed is None else replayed
+    flags = np.column_stack([res.imu_gap, fusing, replayed]).astype(int)
     header = ",".join(STATE_COLUMNS + tuple(f"flag_{f}" for f in HEALTH_FLAGS))
     with atomic_open(path) as f:
         f.write(header + "\n")
         for t, row, ph, fl in zip(_stamps(res.t_s, t0_ns), numeric.tolist(), phase.tolist(), flags.tolist()):
-            f.write(t + "," + ",".join("nan" if v != v else f"{v:.10g}" for v in row) + f",{ph},{fl[0]},{fl[1]}\n")
+            f.write(t + "," + ",".join("nan" if v != v else f"{v:.10g}" for v in row) + f",{ph}," + ",".join(map(str, fl)) + "\n")
 
 
 def write_innovations(path: Path, res: RunResult, t0_ns: int) -> None:
@@ -118,11 +119,11 @@ def write_scale(run_dir: Path, res: RunResult, t0_ns: int) -> None:
 
 
 def write_run_folder(run_dir: Path, ds: Dataset, res: RunResult, cfg: Config, summary: dict,
-                     truth_W: EvalTrajectory | None) -> None:
+                     truth_W: EvalTrajectory | None, replayed: np.ndarray | None = None) -> None:
     """Every file of the run folder into ``run_dir``; ``report.html`` last (a failure there is
     recorded in ``summary.json``, the other files stay)."""
     write_tum(Trajectory(res.t_s, res.p_WB, res.q_WB, ds.t0_ns), run_dir / "trajectory.tum")
-    write_states(run_dir / "states.csv", res, ds.t0_ns)
+    write_states(run_dir / "states.csv", res, ds.t0_ns, replayed)
     write_innovations(run_dir / "innovations.csv", res, ds.t0_ns)
     write_scale(run_dir, res, ds.t0_ns)
     atomic_write_text(run_dir / "config.yaml", dump_yaml(cfg))
