@@ -10,8 +10,8 @@ from uavpose.geometry import make_pose, rpy_to_rot
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 
-# camera looking down-forward: C z along W -z tilted towards +x, C x along W -y
-R_W_C0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]) @ rpy_to_rot(np.array([-np.radians(50), 0, 0]))
+# camera looking along +x (C x = W -y, C y = W -z), then pitched down about C x by ``tilt_deg``
+R_W_CH = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
@@ -27,8 +27,10 @@ def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> tuple[floa
     return s, R, my - s * R @ mx
 
 
-def camera_path(n: int, step_m: float = 0.04, yaw_rate_deg: float = 0.3, height_m: float = 4.0) -> list[np.ndarray]:
+def camera_path(n: int, step_m: float = 0.04, yaw_rate_deg: float = 0.3, height_m: float = 4.0,
+                tilt_deg: float = 50.0) -> list[np.ndarray]:
     """T_WC of a camera flying along +x at ``height_m``, gently yawing and rolling."""
+    R_W_C0 = R_W_CH @ rpy_to_rot(np.array([-np.radians(tilt_deg), 0, 0]))
     out = []
     for k in range(n):
         yaw = np.radians(yaw_rate_deg * k)

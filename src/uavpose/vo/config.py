@@ -33,8 +33,10 @@ class VoConfig:
     # --- tracking
     search_radius_px: float = 15.0  # projection search window (x level scale) [px]
     search_radius_wide_px: float = 40.0  # window when the narrow search finds too little [px]
+    predict_level: bool = False  # search only keypoints near the predicted pyramid level (off: KITTI drifts more with it) [-]
     max_hamming: int = 100  # descriptor distance accepted in projection search [bits]
     match_ratio: float = 0.9  # best/second-best distance ratio in projection search [-]
+    alt_inlier_ratio: float = 0.85  # below this inlier ratio the zero-motion prediction is tried too [-]
     min_tracked: int = 30  # inliers needed to call a frame tracked [-]
     pnp_reprojection_px: float = 4.0  # RANSAC threshold of the PnP fallback [px]
     pnp_iterations: int = 100  # RANSAC iterations of the PnP fallback [-]

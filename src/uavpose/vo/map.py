@@ -42,6 +42,8 @@ class Map:
         self.n_found = np.zeros(capacity, np.int32)
         self.first_kf = np.zeros(capacity, np.int32)
         self.last_seen = np.zeros(capacity, np.int64)
+        self.octave = np.zeros(capacity, np.int32)  # level of the reference observation
+        self.ref_dist = np.ones(capacity)  # distance from the reference keyframe's centre [VO units]
         self.size = 0  # ids used so far (alive or not)
         self.keyframes: dict[int, Keyframe] = {}
         self.next_kf_id = 0
@@ -52,13 +54,16 @@ class Map:
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in ("p_W", "desc", "alive", "n_obs", "n_visible", "n_found", "first_kf", "last_seen"):
+        for name in ("p_W", "desc", "alive", "n_obs", "n_visible", "n_found", "first_kf", "last_seen", "octave",
+                     "ref_dist"):
             old = getattr(self, name)
             arr = np.zeros((new,) + old.shape[1:], old.dtype)
             arr[:cap] = old
             setattr(self, name, arr)
 
-    def add_points(self, p_W: np.ndarray, desc: np.ndarray, kf_id: int, frame_index: int) -> np.ndarray:
+    def add_points(self, p_W: np.ndarray, desc: np.ndarray, octave: np.ndarray, centre_W: np.ndarray, kf_id: int,
+                   frame_index: int) -> np.ndarray:
+        """New points seen at ``octave`` from a keyframe centred at ``centre_W``; returns their ids."""
         n = len(p_W)
         self._grow(self.size + n)
         ids = np.arange(self.size, self.size + n)
@@ -70,8 +75,16 @@ class Map:
         self.n_found[ids] = 1
         self.first_kf[ids] = kf_id
         self.last_seen[ids] = frame_index
+        self.octave[ids] = octave
+        self.ref_dist[ids] = np.maximum(np.linalg.norm(p_W - centre_W, axis=1), 1e-9)
         self.size += n
         return ids
+
+    def set_reference(self, ids: np.ndarray, desc: np.ndarray, octave: np.ndarray, centre_W: np.ndarray) -> None:
+        """The latest keyframe observation becomes the points' reference (descriptor, scale level)."""
+        self.desc[ids] = desc
+        self.octave[ids] = octave
+        self.ref_dist[ids] = np.maximum(np.linalg.norm(self.p_W[ids] - centre_W, axis=1), 1e-9)
 
     def alive_ids(self) -> np.ndarray:
         return np.flatnonzero(self.alive[: self.size])
@@ -99,7 +112,8 @@ class Map:
         self.keyframes[kf.id] = kf
         kp, ids = kf.observed()
         np.add.at(self.n_obs, ids, 1)
-        self.desc[ids] = feats.desc[kp]
+        centre = -kf.T_CW[:3, :3].T @ kf.T_CW[:3, 3]
+        self.set_reference(ids, feats.desc[kp], feats.octave[kp], centre)
         return kf
 
     def add_observation(self, kf: Keyframe, kp_idx: np.ndarray, mp_ids: np.ndarray) -> None:

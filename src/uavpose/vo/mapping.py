@@ -54,7 +54,7 @@ def triangulate_new_points(m: Map, kf: Keyframe, K: np.ndarray, cfg: VoConfig) -
         ok &= reprojection_chi2(kf.T_CW, K, p, kf.feats.xy[i2], 1 / level_sigma2(cfg, kf.feats.octave[i2])) < CHI2_2DOF
         if not ok.any():
             continue
-        ids = m.add_points(p[ok], kf.feats.desc[i2[ok]], kf.id, kf.frame_index)
+        ids = m.add_points(p[ok], kf.feats.desc[i2[ok]], kf.feats.octave[i2[ok]], c2, kf.id, kf.frame_index)
         m.add_observation(kf, i2[ok], ids)
         m.add_observation(nb, i1[ok], ids)
         added += int(ok.sum())
@@ -78,8 +78,9 @@ def fuse_into_neighbours(m: Map, kf: Keyframe, K: np.ndarray, cfg: VoConfig, bou
             continue
         sub = _subset(nb.feats, free)
         tree = cKDTree(sub.xy)
+        levels = (m.octave[cand], m.ref_dist[cand], cfg.scale_factor, cfg.n_levels) if cfg.predict_level else None
         q, t, _ = search_by_projection(nb.T_CW, K, m.p_W[cand], m.desc[cand], sub, tree, bounds,
-                                       cfg.fuse_radius_px, cfg.fuse_max_hamming, 0.8)
+                                       cfg.fuse_radius_px, cfg.fuse_max_hamming, 0.8, levels)
         if len(q) == 0:
             continue
         chi2 = reprojection_chi2(nb.T_CW, K, m.p_W[cand[q]], sub.xy[t], 1 / level_sigma2(cfg, sub.octave[t]))

@@ -23,8 +23,13 @@ def unique_best(q: np.ndarray, t: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 def search_by_projection(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, desc: np.ndarray, feats: Features,
                          tree: cKDTree, bounds: tuple[float, float, float, float], radius: float,
-                         max_hamming: int, ratio: float, k: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                         max_hamming: int, ratio: float, levels: tuple | None = None,
+                         k: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Match map points (p_W, desc) to keypoints by projecting with T_CW.
+
+    ``levels`` = (reference octave, reference distance, scale factor, number of levels) per point
+    predicts the pyramid level a point is seen at from its distance (ORB-SLAM's PredictScale);
+    only keypoints within one level of it are candidates.
 
     Returns (point index, keypoint index, visible mask over points): a point is *visible* when it
     projects in front of the camera inside ``bounds`` (xmin, ymin, xmax, ymax) of the ideal image.
@@ -48,6 +53,11 @@ def search_by_projection(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, desc:
         dist, idx = dist[:, None], idx[:, None]
     valid = idx < len(feats)
     idx_c = np.where(valid, idx, 0)
+    if levels is not None:
+        ref_oct, ref_dist, sf, n_lv = levels
+        dist = np.linalg.norm(p_C[pi], axis=1)
+        pred = np.clip(np.round(ref_oct[pi] + np.log(ref_dist[pi] / np.maximum(dist, 1e-9)) / np.log(sf)), 0, n_lv - 1)
+        valid &= np.abs(feats.octave[idx_c] - pred[:, None]) <= 1
     hd = hamming(desc[pi][:, None, :], feats.desc[idx_c]).astype(float)
     hd[~valid] = np.inf
     order = np.argsort(hd, axis=1)

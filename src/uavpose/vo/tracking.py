@@ -137,7 +137,8 @@ class VisualOdometry:
         n2 = np.full(len(feats), -1)
         kf0 = m.add_keyframe(ref_index, float("nan"), np.eye(4), ref_feats, n1)
         kf1 = m.add_keyframe(self.frame_index, t_s, res.T21, feats, n2)
-        ids = m.add_points(res.p_C1, feats.desc[res.idx2], kf1.id, self.frame_index)
+        ids = m.add_points(res.p_C1, feats.desc[res.idx2], feats.octave[res.idx2],
+                           -res.T21[:3, :3].T @ res.T21[:3, 3], kf1.id, self.frame_index)
         m.add_observation(kf0, res.idx1, ids)
         m.add_observation(kf1, res.idx2, ids)
         mapping.local_ba(m, self.K, cfg)
@@ -166,8 +167,9 @@ class VisualOdometry:
 
     def _search_and_optimize(self, T: np.ndarray, ids: np.ndarray, feats: Features, tree: cKDTree, radius: float):
         m, cfg = self.map, self.cfg
+        levels = (m.octave[ids], m.ref_dist[ids], cfg.scale_factor, cfg.n_levels) if cfg.predict_level else None
         q, k, vis = search_by_projection(T, self.K, m.p_W[ids], m.desc[ids], feats, tree, self.bounds, radius,
-                                         cfg.max_hamming, cfg.match_ratio)
+                                         cfg.max_hamming, cfg.match_ratio, levels)
         if len(q) < 6:
             return T, q, k, np.zeros(len(q), bool), vis
         T2, inl = optimize_pose(T, self.K, m.p_W[ids[q]], feats.xy[k], 1.0 / self._sigma2(feats.octave[k]))
@@ -206,6 +208,14 @@ class VisualOdometry:
         if tree is not None and len(ids):
             radius = cfg.search_radius_px * (1 + self._lost)
             T, q, k, inl, vis = self._search_and_optimize(T_pred, ids, feats, tree, radius)
+            if self._velocity is not None and inl.sum() < cfg.alt_inlier_ratio * len(q):
+                # A poorly conditioned pose (rotation vs translation over a shallow scene) lets a
+                # wrong velocity feed back, the error growing each frame. Standing still is tried
+                # too and kept when it explains clearly more matches, and well.
+                alt = self._search_and_optimize(self._T_last, ids, feats, tree, radius)
+                n_alt = alt[3].sum()
+                if n_alt > 1.2 * inl.sum() and n_alt >= cfg.alt_inlier_ratio * len(alt[1]):
+                    T, q, k, inl, vis = alt
             if inl.sum() < cfg.min_tracked:
                 T, q, k, inl, vis = self._search_and_optimize(T_pred, ids, feats, tree, cfg.search_radius_wide_px)
             timings["track"] = (time.perf_counter() - t0) * 1e3
