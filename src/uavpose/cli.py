@@ -88,7 +88,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     s = run_recording(args.input, Path(args.out), vo=args.vo, gt=args.gt, range_path=args.range,
                       config_path=args.config, align_window=tuple(args.align_window) if args.align_window else None,
-                      vo_format=args.vo_format, calib_path=args.calib, overwrite=args.overwrite)
+                      vo_format=args.vo_format, calib_path=args.calib, overwrite=args.overwrite,
+                      replay=not args.causal)
     w = s["alignment"]["window_since_first_imu_s"]
     print(f"aligned on [{w[0]:.2f}, {w[1]:.2f}] s since the first IMU stamp; {s['output']['poses']} poses "
           f"at {s['output']['rate_hz']:.1f} Hz")
@@ -144,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--align-window", nargs=2, type=float, metavar=("T0", "T1"),
                    help="static window for alignment, seconds since the first IMU stamp")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    r.add_argument("--causal", action="store_true",
+                   help="keep the causal output of the scale phase (no replay with the buffered VO poses)")
     r.set_defaults(func=cmd_run)
     a = sub.add_parser("augment", help="add SIMULATED range/magnetometer streams to a recording from its truth")
     a.add_argument("input", help="ASL folder, ROS bag or ULog with ground truth (or --gt)")
