@@ -30,7 +30,6 @@ Conventions (documented here once):
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import tempfile
@@ -41,9 +40,9 @@ import yaml
 
 from .align import StaticWindow, find_static_window
 from .augment import interpolate_poses, truth_from_file
-from .config import Config, ImuConfig, dump_yaml, load_yaml
+from .config import Config, load_yaml
 from .dataset import Calibration, Dataset, RangeStream, Truth, VoStream
-from .errors import InputError, UavposeError
+from .errors import InputError
 from .eval.alignment import align
 from .eval.association import associate_trajectories
 from .eval.metrics import ate
@@ -198,7 +197,8 @@ def stream_summary(ds: Dataset, res: RunResult) -> dict:
     before the filter's start (alignment window and before) count as ``unused`` and also as
     ``before_filter``, except the IMU's window samples, which the alignment used."""
     est = res.estimator
-    t_start = res.t_s[0] if len(res.t_s) else np.inf
+    k_start = len(ds.imu) - len(res.t_s)
+    t_start = float(ds.imu.t_s[k_start - 1]) if k_start > 0 else -np.inf  # the filter's start time
     reports = ds.meta.get("read_report", {})
     out: dict = {}
     n_imu = len(ds.imu)
@@ -369,4 +369,4 @@ def _write_atomically(out_dir: Path, write) -> None:
 
 
 __all__ = ["run_recording", "vo_from_file", "range_from_folder", "resolve_config", "truth_in_world",
-           "range_axis_from_gravity", "UavposeError"]
+           "range_axis_from_gravity", "replay_scale_phase", "read_calibration"]
