@@ -14,8 +14,11 @@ from .config import Config, dump_yaml
 from .dataset import Dataset
 from .eval.table2 import AXES, STATS, table2_blocks
 from .eval.trajectory import Trajectory
-from .io.atomic import atomic_open, atomic_write_text
+from .eval.report import write_report
+from .io.atomic import atomic_write_text
+from .io.trajectory import Trajectory as IoTrajectory, write_tum
 from .pipeline import RunResult, run_pipeline
+from .run_output import write_innovations, write_scale, write_states
 from .sim.config import SimConfig
 from .sim.scenarios import default_config, simulate
 
@@ -55,12 +58,20 @@ def score_run(ds: Dataset, res: RunResult) -> dict:
     return out
 
 
-def write_tum(path: Path, t_s: np.ndarray, p: np.ndarray, q_wxyz: np.ndarray) -> None:
-    """TUM trajectory ``t x y z qx qy qz qw`` (body pose in W), written atomically."""
-    rows = np.column_stack([t_s, p, q_wxyz[:, 1:4], q_wxyz[:, 0:1]])
-    with atomic_open(path) as f:
-        f.write("# t[s] x y z qx qy qz qw  (uavpose: body pose in W)\n")
-        np.savetxt(f, rows, fmt="%.9f")
+def write_run(d: Path, ds: Dataset, res: RunResult, m: dict, cfg: "DemoConfig", report: bool = True) -> None:
+    """The run folder of one seed, as :mod:`uavpose.eval.run_files` documents it, then report.html."""
+    write_tum(IoTrajectory(res.t_s, res.p_WB, res.q_WB, ds.t0_ns), d / "trajectory.tum")
+    write_tum(IoTrajectory(ds.truth.t_s, ds.truth.p_WB, ds.truth.q_WB, ds.t0_ns), d / "groundtruth.tum")
+    write_states(d / "states.csv", res, ds.t0_ns)
+    write_innovations(d / "innovations.csv", res, ds.t0_ns)
+    write_scale(d, res, ds.t0_ns)
+    labels = {"fused": "fused", "vo": "ORB-SLAM", "ins": "INS"}
+    table2 = {labels[k]: m[k] for k in labels if k in m}
+    atomic_write_text(d / "metrics.json", json.dumps({**m, "table2": table2}, indent=2))
+    atomic_write_text(d / "summary.json", json.dumps({"streams": m["streams"], "updates": m["updates"], "scale": m["scale"]}, indent=2))
+    atomic_write_text(d / "config.yaml", dump_yaml(cfg))
+    if report:
+        write_report(d)
 
 
 def mean_metrics(per_seed: list[dict]) -> dict:
@@ -78,12 +89,13 @@ def mean_metrics(per_seed: list[dict]) -> dict:
     return mean
 
 
-def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = None, progress=None) -> dict:
+def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = None, progress=None, report: bool = True) -> dict:
     """Simulate and run every seed; write the run folder(s) when ``out_dir`` is given.
 
-    One seed: ``out_dir/{trajectory.tum, metrics.json, config.yaml}``. Several: one sub-folder per
-    seed with its trajectory and metrics, and ``metrics.json`` at the top with the per-seed values
-    and their mean.
+    One seed: ``out_dir/`` holds the run folder (trajectory.tum, metrics.json, config.yaml,
+    states.csv, innovations.csv, scale*.csv, groundtruth.tum, summary.json, report.html).
+    Several: one such sub-folder per seed, and ``metrics.json`` and ``config.yaml`` at the top
+    with the per-seed values and their mean.
     """
     cfg = cfg or DemoConfig()
     per_seed = []
@@ -95,12 +107,12 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
         per_seed.append(m)
         if out_dir is not None:
             d = Path(out_dir) if len(seeds) == 1 else Path(out_dir) / f"seed_{seed:02d}"
-            write_tum(d / "trajectory.tum", res.t_s, res.p_WB, res.q_WB)
-            if len(seeds) > 1:
-                atomic_write_text(d / "metrics.json", json.dumps(m, indent=2))
+            write_run(d, ds, res, m, cfg, report=report)
         if progress is not None:
             progress(seed)
-    result = per_seed[0] if len(seeds) == 1 else {"seeds": per_seed, "mean": mean_metrics(per_seed)}
+    if len(seeds) == 1:
+        return per_seed[0]
+    result = {"seeds": per_seed, "mean": mean_metrics(per_seed)}
     if out_dir is not None:
         atomic_write_text(Path(out_dir) / "metrics.json", json.dumps(result, indent=2))
         atomic_write_text(Path(out_dir) / "config.yaml", dump_yaml(cfg))
