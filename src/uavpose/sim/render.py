@@ -64,18 +64,17 @@ def make_world(seed: int, extent_m: float = 60.0, texels: int = 2048, n_rects: i
         tex += amp * _upsample(rng.random((g, g)), texels)
         amp *= 0.75
     tex = (tex - tex.min()) / (tex.max() - tex.min())
-    # rectangles with strong corners, 4 cm to 60 cm, aspect 1:2 at most
-    side = np.exp(rng.uniform(np.log(0.04), np.log(0.6), n_rects))
+    # rectangles with strong corners, 4 cm to 60 cm, aspect 1:2 at most, at random angles (axis-aligned
+    # ones make every corner look alike to an upright descriptor)
+    side = np.exp(rng.uniform(np.log(0.04), np.log(0.6), n_rects)) / (extent_m / texels)
     aspect = np.exp(rng.uniform(-0.7, 0.7, n_rects))
-    size = np.column_stack([side * aspect, side / aspect]) / (extent_m / texels)
-    x0 = rng.integers(0, texels, n_rects)
-    y0 = rng.integers(0, texels, n_rects)
+    half = np.column_stack([side * aspect, side / aspect]) / 2
+    centre = rng.uniform(0, texels, (n_rects, 2))
+    angle = rng.uniform(0, np.pi, n_rects)
     grey = rng.random(n_rects).astype(np.float32)
     alpha = rng.uniform(0.4, 0.85, n_rects).astype(np.float32)  # the noise shows through: corners differ
     for k in range(n_rects):
-        xs, ys = x0[k], y0[k]
-        xe, ye = min(texels, xs + max(2, int(size[k, 0]))), min(texels, ys + max(2, int(size[k, 1])))
-        tex[ys:ye, xs:xe] = (1 - alpha[k]) * tex[ys:ye, xs:xe] + alpha[k] * grey[k]
+        _draw_rect(tex, centre[k], half[k], angle[k], grey[k], alpha[k])
     boxes = np.zeros((n_boxes, 6))
     if n_boxes:
         c = rng.uniform(-box_area_m / 2, box_area_m / 2, (n_boxes, 2))
@@ -118,6 +117,22 @@ def _box_rect(T_WC: np.ndarray, cam: CameraModel, box: np.ndarray) -> tuple[int,
     if u0 > u1 or v0 > v1:
         return None
     return u0, u1, v0, v1
+
+
+def _draw_rect(tex: np.ndarray, centre: np.ndarray, half: np.ndarray, angle: float, grey: float, alpha: float) -> None:
+    """Blend a rotated rectangle (half sides ``half`` [texels]) into ``tex`` in place."""
+    r = float(np.hypot(*half)) + 1
+    n = tex.shape[0]
+    x0, x1 = int(max(0, centre[0] - r)), int(min(n, centre[0] + r + 1))
+    y0, y1 = int(max(0, centre[1] - r)), int(min(n, centre[1] + r + 1))
+    if x0 >= x1 or y0 >= y1:
+        return
+    y, x = np.mgrid[y0:y1, x0:x1]
+    c, s = np.cos(angle), np.sin(angle)
+    dx, dy = x - centre[0], y - centre[1]
+    inside = (np.abs(c * dx + s * dy) <= half[0]) & (np.abs(-s * dx + c * dy) <= half[1])
+    patch = tex[y0:y1, x0:x1]
+    patch[inside] = (1 - alpha) * patch[inside] + alpha * grey
 
 
 _NOISE_CACHE: dict[int, np.ndarray] = {}

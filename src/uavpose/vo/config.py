@@ -31,12 +31,13 @@ class VoConfig:
     pixel_sigma: float = 1.0  # keypoint noise at level 0 [px]; level l has sigma * scale^l
 
     # --- tracking
+    velocity_frames: int = 3  # the constant-velocity motion is averaged over this many frames [-]
     search_radius_px: float = 15.0  # projection search window (x level scale) [px]
     search_radius_wide_px: float = 40.0  # window when the narrow search finds too little [px]
     predict_level: bool = False  # search only keypoints near the predicted pyramid level (off: KITTI drifts more with it) [-]
+    radius_by_level: bool = True  # search window x scale_factor^(point's level), as ORB-SLAM [-]
     max_hamming: int = 100  # descriptor distance accepted in projection search [bits]
     match_ratio: float = 0.9  # best/second-best distance ratio in projection search [-]
-    alt_inlier_ratio: float = 0.85  # below this inlier ratio the zero-motion prediction is tried too [-]
     min_tracked: int = 30  # inliers needed to call a frame tracked [-]
     pnp_reprojection_px: float = 4.0  # RANSAC threshold of the PnP fallback [px]
     pnp_iterations: int = 100  # RANSAC iterations of the PnP fallback [-]

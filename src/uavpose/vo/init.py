@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from . import ba
 from .config import VoConfig
 from .features import Features
 from .geom import CHI2_1DOF, CHI2_2DOF, parallax_cos, project_K, transform, triangulate
@@ -82,6 +83,31 @@ def _check_rt(R: np.ndarray, t: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: n
     return good, good & wide & (p1[:, 2] > 0) & (p2[:, 2] > 0), p1, cosp
 
 
+def _refine(R: np.ndarray, t: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: np.ndarray, inv_s2: np.ndarray):
+    """Two-view bundle adjustment of a motion hypothesis (view 1 fixed, |t| = 1 afterwards).
+
+    A homography fitted to the dominant plane, decomposed, gives a motion good to about a degree;
+    the 2-sigma reprojection check of CheckRT then refuses many true points. ORB-SLAM lives with
+    that; refining first lets the checks judge the motion rather than the plane fit."""
+    T2 = np.eye(4)
+    T2[:3, :3], T2[:3, 3] = R, t
+    p = triangulate(np.eye(4), T2, K, x1, x2)
+    ok = np.isfinite(p).all(axis=1) & (p[:, 2] > 0) & (transform(T2, p)[:, 2] > 0)
+    if ok.sum() < 20:
+        return R, t
+    n = int(ok.sum())
+    xy = np.vstack([x1[ok], x2[ok]])
+    inv_sigma = np.sqrt(np.r_[inv_s2[ok], inv_s2[ok]])
+    prob = ba.BaProblem(np.stack([np.eye(4), T2]), np.array([True, False]), p[ok], np.repeat([0, 1], n),
+                        np.tile(np.arange(n), 2), xy, inv_sigma, K)
+    T, _, _ = ba.solve_schur(prob, 2.45, 10)
+    t_new = T[1, :3, 3]
+    norm = np.linalg.norm(t_new)
+    if not np.isfinite(T).all() or norm < 1e-9:
+        return R, t
+    return T[1, :3, :3], t_new / norm
+
+
 def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio: float):
     """Pick the motion hypothesis with the most good points; refuse ambiguous or low-parallax ones.
 
@@ -90,6 +116,13 @@ def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio
     for R, t in cands:
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
         results.append((int(good.sum()), tri, p, cosp, R, t))
+    results.sort(key=lambda r: -r[0])
+    for i in range(min(2, len(results))):
+        if results[i][0] < cfg.init_min_triangulated:
+            continue
+        R, t = _refine(results[i][4], results[i][5], K, x1, x2, inv_s2)
+        good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
+        results[i] = (int(good.sum()), tri, p, cosp, R, t)
     results.sort(key=lambda r: -r[0])
     n_good, tri, p, cosp, R, t = results[0]
     if n_good < max(cfg.init_min_triangulated, 0.9 * n_inliers) or tri.sum() < cfg.init_min_triangulated:

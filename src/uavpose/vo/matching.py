@@ -31,6 +31,7 @@ def search_by_projection(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, desc:
     predicts the pyramid level a point is seen at from its distance (ORB-SLAM's PredictScale);
     only keypoints within one level of it are candidates.
 
+    ``radius`` [px] is a scalar or one value per point (ORB-SLAM widens it with the point's level).
     Returns (point index, keypoint index, visible mask over points): a point is *visible* when it
     projects in front of the camera inside ``bounds`` (xmin, ymin, xmax, ymax) of the ideal image.
     """
@@ -48,10 +49,11 @@ def search_by_projection(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, desc:
     if len(pi) == 0:
         return none[0], none[1], vis
     kk = min(k, len(feats))
-    dist, idx = tree.query(xy[pi], k=kk, distance_upper_bound=radius)
+    r_pt = np.broadcast_to(np.asarray(radius, float), (n,))[pi]
+    dist, idx = tree.query(xy[pi], k=kk, distance_upper_bound=float(r_pt.max()))
     if kk == 1:
         dist, idx = dist[:, None], idx[:, None]
-    valid = idx < len(feats)
+    valid = (idx < len(feats)) & (dist <= r_pt[:, None])
     idx_c = np.where(valid, idx, 0)
     if levels is not None:
         ref_oct, ref_dist, sf, n_lv = levels

@@ -85,6 +85,7 @@ class VisualOdometry:
         self._ref: tuple[Features, int] | None = None
         self._T_last: np.ndarray | None = None
         self._velocity: np.ndarray | None = None
+        self._history: list[tuple[int, np.ndarray]] = []  # (frame index, T_CW) of the last tracked frames
         self._lost = 0
         self._last_kf_frame = 0
         self._ref_kf_id = 0
@@ -155,6 +156,7 @@ class VisualOdometry:
         self.segment += 1
         self._T_last = kf1.T_CW.copy()
         self._velocity = _scaled_motion(kf1.T_CW, 1.0 / max(self.frame_index - ref_index, 1))
+        self._history = [(self.frame_index, kf1.T_CW.copy())]
         self._lost = 0
         self._last_kf_frame = self.frame_index
         self._ref_kf_id = kf1.id
@@ -168,6 +170,8 @@ class VisualOdometry:
     def _search_and_optimize(self, T: np.ndarray, ids: np.ndarray, feats: Features, tree: cKDTree, radius: float):
         m, cfg = self.map, self.cfg
         levels = (m.octave[ids], m.ref_dist[ids], cfg.scale_factor, cfg.n_levels) if cfg.predict_level else None
+        if cfg.radius_by_level:
+            radius = radius * cfg.scale_factor ** m.octave[ids].astype(float)
         q, k, vis = search_by_projection(T, self.K, m.p_W[ids], m.desc[ids], feats, tree, self.bounds, radius,
                                          cfg.max_hamming, cfg.match_ratio, levels)
         if len(q) < 6:
@@ -208,14 +212,6 @@ class VisualOdometry:
         if tree is not None and len(ids):
             radius = cfg.search_radius_px * (1 + self._lost)
             T, q, k, inl, vis = self._search_and_optimize(T_pred, ids, feats, tree, radius)
-            if self._velocity is not None and inl.sum() < cfg.alt_inlier_ratio * len(q):
-                # A poorly conditioned pose (rotation vs translation over a shallow scene) lets a
-                # wrong velocity feed back, the error growing each frame. Standing still is tried
-                # too and kept when it explains clearly more matches, and well.
-                alt = self._search_and_optimize(self._T_last, ids, feats, tree, radius)
-                n_alt = alt[3].sum()
-                if n_alt > 1.2 * inl.sum() and n_alt >= cfg.alt_inlier_ratio * len(alt[1]):
-                    T, q, k, inl, vis = alt
             if inl.sum() < cfg.min_tracked:
                 T, q, k, inl, vis = self._search_and_optimize(T_pred, ids, feats, tree, cfg.search_radius_wide_px)
             timings["track"] = (time.perf_counter() - t0) * 1e3
@@ -241,15 +237,31 @@ class VisualOdometry:
         is_kf = self._need_keyframe(n_in)
         if is_kf:
             T = self._insert_keyframe(t_s, T, feats, mp_ids, timings)
-        self._velocity = T @ pose_inv(self._T_last) if not self._lost else None
+        self._velocity = self._update_velocity(T)
         self._T_last = T
         self._lost = 0
         return VoFrameResult(t_s, self.frame_index, TrackingState.OK, pose_inv(T), self.segment, n_in,
                              n_in / max(n_match, 1), is_kf, timings)
 
+    def _update_velocity(self, T: np.ndarray) -> np.ndarray | None:
+        """Per-frame motion averaged over the last ``velocity_frames`` frames.
+
+        The one-frame constant-velocity model predicts with twice the last pose error; where the pose
+        is poorly conditioned (rotation against translation over a shallow scene) the optimum follows
+        the prediction and that gain makes the error grow frame by frame. Averaging over n frames
+        lowers the gain to 1 + 1/n."""
+        if self._lost:
+            self._history = []
+        self._history = (self._history + [(self.frame_index, T.copy())])[-(self.cfg.velocity_frames + 1):]
+        if len(self._history) < 2:
+            return None
+        (i0, T0), (i1, T1) = self._history[0], self._history[-1]
+        return _scaled_motion(T1 @ pose_inv(T0), 1.0 / (i1 - i0))
+
     def _lose(self, t_s: float, timings: dict) -> VoFrameResult:
         self._lost += 1
         self._velocity = None
+        self._history = []
         if self._lost > self.cfg.max_lost_frames:
             self.map = None
             self._ref = None

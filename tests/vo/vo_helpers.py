@@ -28,13 +28,13 @@ def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> tuple[floa
 
 
 def camera_path(n: int, step_m: float = 0.04, yaw_rate_deg: float = 0.3, height_m: float = 4.0,
-                tilt_deg: float = 50.0) -> list[np.ndarray]:
-    """T_WC of a camera flying along +x at ``height_m``, gently yawing and rolling."""
+                tilt_deg: float = 50.0, wobble: float = 1.0) -> list[np.ndarray]:
+    """T_WC of a camera flying along +x at ``height_m``, gently yawing and (``wobble``) rolling."""
     R_W_C0 = R_W_CH @ rpy_to_rot(np.array([-np.radians(tilt_deg), 0, 0]))
     out = []
     for k in range(n):
         yaw = np.radians(yaw_rate_deg * k)
-        wobble = rpy_to_rot(np.array([0.02 * np.sin(0.2 * k), 0.015 * np.cos(0.15 * k), yaw]))
+        R = rpy_to_rot(np.array([wobble * 0.02 * np.sin(0.2 * k), wobble * 0.015 * np.cos(0.15 * k), yaw]))
         p = np.array([-6.0 + step_m * k, 0.3 * np.sin(0.05 * k), height_m + 0.2 * np.sin(0.07 * k)])
-        out.append(make_pose(wobble @ R_W_C0, p))
+        out.append(make_pose(R @ R_W_C0, p))
     return out

@@ -1,0 +1,53 @@
+"""Two-view map initialization on rendered frames (vo/init.py)."""
+
+import numpy as np
+import pytest
+
+from uavpose.geometry import make_pose, rpy_to_rot
+from uavpose.sim.render import default_camera, make_world, render_frame
+from uavpose.vo.camera import Camera
+from uavpose.vo.config import VoConfig
+from uavpose.vo.features import OrbExtractor
+from uavpose.vo.init import _rotation_angle_deg, two_view
+
+from .vo_helpers import camera_path
+
+CAM = default_camera()
+CFG = VoConfig()
+EXTRACT = OrbExtractor(Camera.from_model(CAM), CFG)
+
+
+def _pair(seed: int, motion_C0: np.ndarray):
+    world = make_world(seed, n_boxes=25, box_area_m=14, box_height_m=(0.3, 1.5))
+    rng = np.random.default_rng(seed)
+    T0 = camera_path(1)[0]
+    T1 = T0 @ motion_C0
+    return EXTRACT.extract(render_frame(T0, CAM, world, rng)), EXTRACT.extract(render_frame(T1, CAM, world, rng)), T0, T1
+
+
+@pytest.mark.parametrize("seed,baseline_m", [(5, 0.3), (5, 0.6), (7, 0.3), (7, 0.6)])
+def test_recovers_relative_pose(seed, baseline_m):
+    motion = make_pose(rpy_to_rot(np.radians([1.0, -2.0, 0.5])), np.array([baseline_m, 0.05, 0.1]))
+    f0, f1, T0, T1 = _pair(seed, motion)
+    res, n_matches = two_view(f0, f1, Camera.from_model(CAM).K, CFG)
+    assert res is not None, f"no initialization from {n_matches} matches"
+    T21 = np.linalg.inv(T1) @ T0
+    t_true = T21[:3, 3] / np.linalg.norm(T21[:3, 3])
+    assert _rotation_angle_deg(res.T21[:3, :3], T21[:3, :3]) < 0.5
+    assert np.degrees(np.arccos(np.clip(t_true @ res.T21[:3, 3], -1, 1))) < 3.0
+    assert len(res.idx1) >= CFG.init_min_triangulated and res.parallax_deg >= CFG.init_min_parallax_deg
+    # points in front of view 1, at plausible depths (scene 3-8 m away, |t| = 1 for 0.3-0.6 m)
+    assert (res.p_C1[:, 2] > 0).all()
+
+
+def test_still_views_do_not_initialize():
+    f0, f1, _, _ = _pair(5, np.eye(4))
+    res, n_matches = two_view(f0, f1, Camera.from_model(CAM).K, CFG)
+    assert res is None and n_matches >= CFG.init_min_matches
+
+
+def test_pure_rotation_does_not_initialize():
+    motion = make_pose(rpy_to_rot(np.radians([0.0, 4.0, 0.0])), np.zeros(3))
+    f0, f1, _, _ = _pair(7, motion)
+    res, _ = two_view(f0, f1, Camera.from_model(CAM).K, CFG)
+    assert res is None
