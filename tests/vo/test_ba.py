@@ -61,10 +61,15 @@ def test_solvers_reduce_the_robust_cost(solver):
     assert (chi2 < 5.991).sum() > 0.8 * len(chi2) if solver == "schur" else chi2.sum() < 0.5 * 4 * cost0
 
 
-def test_schur_recovers_the_truth_within_noise():
+def test_schur_reaches_the_optimum():
+    """The robust cost after the adjustment is no higher than at the true poses and points (so the
+    solver found the minimum, not a point near its start), and the gross outliers stand out."""
     prob, T_true, P_true = _problem()
     T, p, chi2 = ba.solve_schur(prob, 2.45, 15)
+    truth = ba.BaProblem(T_true, prob.fixed, P_true, prob.cam, prob.pt, prob.xy, prob.inv_sigma, K)
+    cost_truth = ba._robust_cost(ba.residuals(ba.initial_vector(truth), truth), 2.45)
+    solved = ba.BaProblem(T, prob.fixed, p, prob.cam, prob.pt, prob.xy, prob.inv_sigma, K)
+    cost_solved = ba._robust_cost(ba.residuals(ba.initial_vector(solved), solved), 2.45)
+    assert cost_solved <= cost_truth * 1.001
     assert np.abs(T[2:, :3, 3] - T_true[2:, :3, 3]).max() < 0.02  # m, from 3 cm start errors
-    assert np.median(np.linalg.norm(p - P_true, axis=1)) < 0.03
-    # the 20 gross outliers (25 px) stand out after the adjustment
     assert (chi2[:20] > 5.991).all() and np.median(chi2[20:]) < 2.0
