@@ -102,9 +102,8 @@ def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bot * fy
 
 
-def _box_rect(T_WC: np.ndarray, cam: CameraModel, box: np.ndarray) -> tuple[int, int, int, int] | None:
-    """Screen rectangle (u0, u1, v0, v1), inclusive, that a box can cover (None when not visible)."""
-    corners = np.array([[box[i], box[j], box[k]] for i in (0, 3) for j in (1, 4) for k in (2, 5)])
+def _screen_rect(T_WC: np.ndarray, cam: CameraModel, corners: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Screen rectangle (u0, u1, v0, v1), inclusive, that a convex set of corners can cover."""
     p_C = (corners - T_WC[:3, 3]) @ T_WC[:3, :3]
     if (p_C[:, 2] <= 0.05).all():
         return None
@@ -190,9 +189,7 @@ def render_frame(T_WC: np.ndarray, camera: CameraModel, world: World, rng: np.ra
         raise InputError(f"render_frame: T_WC must be a finite 4x4 matrix, got shape {T_WC.shape}")
     img, depth = _ground(T_WC, camera, world)
     for bi, box in enumerate(world.boxes):
-        rect = _box_rect(T_WC, camera, box)
-        if rect is not None:
-            _hit_box(world, box, bi, T_WC, camera, rect, img, depth)
+        _draw_box(world, box, bi, T_WC, camera, img, depth)
     if rng is not None and exposure_jitter > 0:
         img *= np.float32(1.0 + exposure_jitter * rng.standard_normal())
     out = img.reshape(camera.height, camera.width) * np.float32(255.0)
@@ -204,36 +201,52 @@ def render_frame(T_WC: np.ndarray, camera: CameraModel, world: World, rng: np.ra
     return np.clip(out + np.float32(0.5), 0, 255).astype(np.uint8)
 
 
-def _hit_box(world: World, box: np.ndarray, bi: int, T_WC: np.ndarray, cam: CameraModel,
-             rect: tuple[int, int, int, int], img: np.ndarray, depth: np.ndarray) -> None:
-    """Draw the (at most three) faces of a box that face the camera, over its screen rectangle.
-
-    Each face is a plane, so as for the ground the ray parameter and the two in-face coordinates
-    are sums of a row and a column term; a face pixel is drawn where it is nearer than ``depth``."""
-    u0, u1, v0, v1 = rect
-    R, c = T_WC[:3, :3], T_WC[:3, 3]
-    u = (np.arange(u0, u1 + 1) - cam.cx) / cam.fx
-    v = (np.arange(v0, v1 + 1) - cam.cy) / cam.fy
-    d = [((R[a, 0] * u).astype(np.float32)[None, :], (R[a, 1] * v + R[a, 2]).astype(np.float32)[:, None]) for a in range(3)]
-    img2 = img.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1]
-    dep2 = depth.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1]
-    k = np.float32(world.texture.shape[0] / world.extent_m)
-    n2 = np.float32(world.texture.shape[0] - 2)
-    shade = (0.85, 0.7, 1.0)
+def _draw_box(world: World, box: np.ndarray, bi: int, T_WC: np.ndarray, cam: CameraModel,
+              img: np.ndarray, depth: np.ndarray) -> None:
+    """Draw the (at most three) faces of a box that face the camera, each over its own screen
+    rectangle. Each face is a plane, so as for the ground the ray parameter and the two in-face
+    coordinates are sums of a row and a column term; a pixel is drawn where it is nearer."""
+    c = T_WC[:3, 3]
     for a in range(3):
         if box[a] <= c[a] <= box[a + 3]:
             continue
         plane = box[a] if c[a] < box[a] else box[a + 3]
-        da = d[a][0] + d[a][1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.float32(plane - c[a]) / da
         b1, b2 = [x for x in range(3) if x != a]
-        p1 = np.float32(c[b1]) + t * (d[b1][0] + d[b1][1])
-        p2 = np.float32(c[b2]) + t * (d[b2][0] + d[b2][1])
-        hit = (t > 0.05) & (t < dep2) & (p1 >= box[b1]) & (p1 <= box[b1 + 3]) & (p2 >= box[b2]) & (p2 <= box[b2 + 3])
-        if not hit.any():
-            continue
-        off = np.float32(5.0 + 3.7 * bi + 11.0 * a)
-        g = _sample(world.texture, ((p1[hit] + off) * k) % n2, ((p2[hit] + off) * k) % n2)
-        img2[hit] = g * np.float32(shade[a])
-        dep2[hit] = t[hit]
+        corners = np.zeros((4, 3))
+        corners[:, a] = plane
+        corners[:, b1] = [box[b1], box[b1], box[b1 + 3], box[b1 + 3]]
+        corners[:, b2] = [box[b2], box[b2 + 3], box[b2], box[b2 + 3]]
+        rect = _screen_rect(T_WC, cam, corners)
+        if rect is not None:
+            _draw_face(world, box, bi, a, plane, T_WC, cam, rect, img, depth)
+
+
+def _draw_face(world: World, box: np.ndarray, bi: int, a: int, plane: float, T_WC: np.ndarray,
+               cam: CameraModel, rect: tuple[int, int, int, int], img: np.ndarray, depth: np.ndarray) -> None:
+    u0, u1, v0, v1 = rect
+    R, c = T_WC[:3, :3], T_WC[:3, 3]
+    u = (np.arange(u0, u1 + 1) - cam.cx) / cam.fx
+    v = (np.arange(v0, v1 + 1) - cam.cy) / cam.fy
+
+    def ray(i):
+        return (R[i, 0] * u).astype(np.float32)[None, :], (R[i, 1] * v + R[i, 2]).astype(np.float32)[:, None]
+
+    img2 = img.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1]
+    dep2 = depth.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1]
+    b1, b2 = [x for x in range(3) if x != a]
+    da_u, da_v = ray(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.float32(plane - c[a]) / (da_u + da_v)
+    d1_u, d1_v = ray(b1)
+    d2_u, d2_v = ray(b2)
+    p1 = np.float32(c[b1]) + t * (d1_u + d1_v)
+    p2 = np.float32(c[b2]) + t * (d2_u + d2_v)
+    hit = (t > 0.05) & (t < dep2) & (p1 >= box[b1]) & (p1 <= box[b1 + 3]) & (p2 >= box[b2]) & (p2 <= box[b2 + 3])
+    if not hit.any():
+        return
+    k = np.float32(world.texture.shape[0] / world.extent_m)
+    n2 = np.float32(world.texture.shape[0] - 2)
+    off = np.float32(5.0 + 3.7 * bi + 11.0 * a)
+    g = _sample(world.texture, ((p1[hit] + off) * k) % n2, ((p2[hit] + off) * k) % n2)
+    img2[hit] = g * np.float32((0.85, 0.7, 1.0)[a])
+    dep2[hit] = t[hit]
