@@ -14,6 +14,8 @@ from .config import Config, dump_yaml
 from .dataset import Dataset
 from .eval.table2 import AXES, STATS, table2_blocks
 from .eval.trajectory import Trajectory
+from .eskf import NominalState
+from .eval.consistency import nees, nees_summary, nis_summary, state_error_vector
 from .eval.report import write_report
 from .io.atomic import atomic_write_text
 from .io.trajectory import Trajectory as IoTrajectory, write_tum
@@ -54,7 +56,30 @@ def score_run(ds: Dataset, res: RunResult) -> dict:
     out["rate_hz"] = float(1.0 / np.mean(dt)) if len(dt) else 0.0
     out["fusing_since_s"] = est.fusing_since_s
     out["updates"] = {k: vars(v) for k, v in est.kf.counts.items()}
+    out["consistency"] = consistency(ds, res)
     out["streams"] = {k: vars(v) for k, v in est.counts.items()}
+    return out
+
+
+def consistency(ds: Dataset, res: RunResult) -> dict:
+    """Pose and full-state NEES at the ~1 Hz snapshots once fusing, and NIS per update type."""
+    tr = ds.truth
+    t_from = res.estimator.fusing_since_s
+    errs, covs = [], []
+    for t, x, P in res.snapshots:
+        i = int(np.searchsorted(tr.t_s, t))
+        if t_from is None or t < t_from or i >= len(tr.t_s) or abs(tr.t_s[i] - t) > 1e-6:
+            continue
+        xs = NominalState.from_vector(x)
+        est = {k: getattr(xs, k)[None] for k in ("p_WB", "q_WB", "v_WB", "b_a", "b_g")}
+        truth = {k: getattr(tr, k)[i:i + 1] for k in ("p_WB", "q_WB", "v_WB", "b_a", "b_g")}
+        errs.append(state_error_vector(est, truth)[0])
+        covs.append(P)
+    out: dict = {"nis": nis_summary([r for r in res.estimator.kf.innovations if t_from is not None and r.t_s >= t_from])}
+    if errs:
+        e, P = np.array(errs), np.array(covs)
+        out["pose_nees"] = nees_summary(nees(e[:, :6], P[:, :6, :6]), 6)
+        out["state_nees"] = nees_summary(nees(e, P), 15)
     return out
 
 
