@@ -270,17 +270,17 @@ class Eskf:
         S = H @ ph + R
         S = 0.5 * (S + S.T)
         try:
-            cho = scipy.linalg.cho_factor(S, lower=True)
+            cho = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
             raise FilterError(f"{kind}: innovation covariance S is not positive definite") from None
-        nis = float(r @ scipy.linalg.cho_solve(cho, r))
+        nis = float(r @ scipy.linalg.cho_solve(cho, r, check_finite=False))
         counts = self.counts.setdefault(kind, UpdateCounts())
         if gate and nis > self.gate(m):
             counts.gated += 1
             rec = Innovation(kind, self.t_s, r, S, nis, False)
             self.innovations.append(rec)
             return rec
-        K = scipy.linalg.cho_solve(cho, ph.T).T
+        K = scipy.linalg.cho_solve(cho, ph.T, check_finite=False).T
         dx = K @ r
         ikh = np.eye(15) - K @ H
         P = ikh @ self.P @ ikh.T + K @ R @ K.T
