@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from .dataset import Dataset, MagStream, RangeStream, Truth
 from .errors import InputError
-from .geometry import quat_to_rot
+from .geometry import quat_to_rot, rotation_with_z_along
 from .io import read_dataset, read_trajectory, write_asl
 from .io.atomic import atomic_write_text
 from .sim.config import MagSimConfig, RangeSimConfig
@@ -88,12 +88,8 @@ def sensor_times(ds: Dataset, truth: Truth, rate_hz: float) -> np.ndarray:
 
 def downward_T_BR(truth: Truth) -> np.ndarray:
     """``T_BR``: +z_R along the body's down direction at the truth's first pose, lever arm zero."""
-    z_R = quat_to_rot(truth.q_WB[0]).T @ np.array([0.0, 0.0, -1.0])
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z_R[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x_R = np.cross(helper, z_R)
-    x_R /= np.linalg.norm(x_R)
     T = np.eye(4)
-    T[:3, :3] = np.column_stack([x_R, np.cross(z_R, x_R), z_R])
+    T[:3, :3] = rotation_with_z_along(quat_to_rot(truth.q_WB[0]).T @ np.array([0.0, 0.0, -1.0]))
     return T
 
 

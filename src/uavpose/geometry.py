@@ -222,6 +222,16 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def rotation_with_z_along(z_axis: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is the unit ``z_axis`` (the other two: any right-handed pair)."""
+    z = np.asarray(z_axis, dtype=float)
+    z = z / np.linalg.norm(z)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 # ---------------------------------------------------------------- poses
 
 
