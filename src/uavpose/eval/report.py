@@ -70,7 +70,7 @@ def _states_trajectory(states: dict[str, np.ndarray]) -> Trajectory:
 
 
 def _rpy_deg(traj: Trajectory) -> np.ndarray:
-    return np.degrees(rots_to_rpy(quats_to_rots(traj.q_wxyz)))
+    return np.degrees(np.unwrap(rots_to_rpy(quats_to_rots(traj.q_wxyz)), axis=0))  # no jumps at +-180 in plots
 
 
 def _states_sections(est: Trajectory, gt: Trajectory | None, states: dict | None) -> list[dict]:
