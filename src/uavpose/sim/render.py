@@ -28,6 +28,7 @@ class World:
     extent_m: float  # side of the textured ground square [m]
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (n,6) xmin ymin zmin xmax ymax zmax [m]
     sky: float = 0.75  # grey of rays that hit nothing [0..1]
+    wrap: bool = False  # True: the ground texture repeats every extent_m (an endless plane); False: clamped
 
     @property
     def texel_m(self) -> float:
@@ -53,9 +54,10 @@ def _upsample(grid: np.ndarray, n: int) -> np.ndarray:
 
 def make_world(seed: int, extent_m: float = 60.0, texels: int = 2048, n_rects: int = 40000,
                n_boxes: int = 10, box_area_m: float = 20.0, box_size_m: tuple[float, float] = (0.5, 3.0),
-               box_height_m: tuple[float, float] = (0.5, 3.0)) -> World:
+               box_height_m: tuple[float, float] = (0.5, 3.0), wrap: bool = False) -> World:
     """A textured ground square of side ``extent_m`` and ``n_boxes`` textured boxes (sides and heights
     drawn uniformly from the given ranges) placed within ``box_area_m`` of the origin.
+    ``wrap``: the ground texture tiles the whole plane (for flights longer than ``extent_m``).
     Same seed, same world."""
     rng = np.random.default_rng(seed)
     tex = np.zeros((texels, texels), np.float32)
@@ -83,12 +85,14 @@ def make_world(seed: int, extent_m: float = 60.0, texels: int = 2048, n_rects: i
         boxes[:, 3:5] = c + dims[:, :2] / 2
         boxes[:, 2] = 0.0
         boxes[:, 5] = dims[:, 2]
-    return World(np.ascontiguousarray(tex, np.float32), float(extent_m), boxes)
+    return World(np.ascontiguousarray(tex, np.float32), float(extent_m), boxes, wrap=bool(wrap))
 
 
-def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear lookup at texel coordinates (x, y), clamped at the border."""
+def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray, wrap: bool = False) -> np.ndarray:
+    """Bilinear lookup at texel coordinates (x, y), clamped at the border (``wrap``: periodic)."""
     n = tex.shape[0]
+    if wrap:
+        return _sample_wrapped(tex, x, y)
     x = np.clip(x, np.float32(0), np.float32(n - 1.001))
     y = np.clip(y, np.float32(0), np.float32(n - 1.001))
     x0f = np.floor(x)
@@ -99,6 +103,29 @@ def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     i = y0f.astype(np.int32) * np.int32(n) + x0f.astype(np.int32)
     top = flat[i] * (1 - fx) + flat[i + 1] * fx
     bot = flat[i + n] * (1 - fx) + flat[i + n + 1] * fx
+    return top * (1 - fy) + bot * fy
+
+
+def _sample_wrapped(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear lookup at texel coordinates (x, y) of a periodic texture (period n texels)."""
+    n = tex.shape[0]
+    fin = np.isfinite(x) & np.isfinite(y)
+    x = np.where(fin, x, np.float32(0)) % np.float32(n)
+    y = np.where(fin, y, np.float32(0)) % np.float32(n)
+    x0f = np.minimum(np.floor(x), np.float32(n - 1))
+    y0f = np.minimum(np.floor(y), np.float32(n - 1))
+    fx = x - x0f
+    fy = y - y0f
+    x0 = x0f.astype(np.int32)
+    y0 = y0f.astype(np.int32)
+    x1 = x0 + 1
+    x1[x1 == n] = 0
+    r0 = y0 * np.int32(n)
+    r1 = (y0 + 1) * np.int32(n)
+    r1[r1 == n * n] = 0
+    flat = tex.ravel()
+    top = flat[r0 + x0] * (1 - fx) + flat[r0 + x1] * fx
+    bot = flat[r1 + x0] * (1 - fx) + flat[r1 + x1] * fx
     return top * (1 - fy) + bot * fy
 
 
@@ -172,7 +199,7 @@ def _ground(T_WC: np.ndarray, camera: CameraModel, world: World) -> tuple[np.nda
     yu, yv = axis(1)
     x = (xu + xv) * (t * np.float32(k)) + np.float32((c[0] + half) * k)
     y = (yu + yv) * (t * np.float32(k)) + np.float32((c[1] + half) * k)
-    img = np.where(hit, _sample(world.texture, x, y), np.float32(world.sky)).ravel()
+    img = np.where(hit, _sample(world.texture, x, y, world.wrap), np.float32(world.sky)).ravel()
     depth = np.where(hit, t, np.float32(np.inf)).ravel()
     return img, depth
 
