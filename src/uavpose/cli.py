@@ -32,31 +32,60 @@ def _progress(total: int, unit: str):
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import DemoConfig, run_demo, summary_rows
+    from .demo import DemoConfig, frontend_demo_config, run_demo, summary_rows
     from .eval.table2 import format_table2
 
     seeds = _seeds(args)
     out = Path(args.out) if args.out else None
+    cfg = frontend_demo_config() if args.vo_frontend else DemoConfig()
     with _progress(len(seeds), "seeds") as bar:
-        result = run_demo(seeds, out, DemoConfig(), progress=lambda _s: bar.update(1))
+        result = run_demo(seeds, out, cfg, progress=lambda _s: bar.update(1))
     m = result.get("mean", result)
     title = f"paper-outdoor, seed {seeds[0]}" if len(seeds) == 1 else f"paper-outdoor, mean over seeds {seeds[0]}-{seeds[-1]}"
-    print(f"Table 2 ({title}): Max / Std / RMSE; ours beside the paper's")
+    vo_label = "VO front end (uavpose.vo on rendered frames)" if args.vo_frontend else "VO emulator"
+    print(f"Table 2 ({title}, {vo_label}): Max / Std / RMSE; ours beside the paper's")
     print(format_table2(summary_rows(result)))
     sc = m["scale"]
     print(f"scale: {sc['estimate']:.3f} +- {sc['sigma']:.3f} (truth {sc['truth']}); output rate {m['rate_hz']:.1f} Hz")
+    fe = m.get("vo_frontend")
+    if fe:
+        counts = f", frames {fe['frames']}, tracked {fe['tracked']}, segments {fe['segments']}" if "frames" in fe else ""
+        print(f"VO alone (Sim(3)-aligned): ATE {fe['ate_sim3_m']:.3f} m over {fe['path_m']:.1f} m = "
+              f"{fe['ate_percent']:.2f} % of the path{counts}; VO {fe['fps']:.1f} fps")
     if out:
         print(f"wrote {out}/trajectory.tum, metrics.json, config.yaml")
     return 0
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .io.asl import write_asl
     from .sim.scenarios import simulate
 
     ds = simulate(args.scenario, args.seed)
+    if args.images:
+        from .vo_loop import write_asl_with_images
+
+        n = write_asl_with_images(ds, Path(args.out))
+        print(f"wrote {args.out}/mav0 ({n['imu']} IMU samples, {n['vo']} VO poses, {n['frames']} rendered frames in cam0)")
+        return 0
+    from .io.asl import write_asl
+
     write_asl(ds, Path(args.out))
     print(f"wrote {args.out}/mav0 ({len(ds.imu)} IMU samples, {len(ds.vo) if ds.vo else 0} VO poses)")
+    return 0
+
+
+def cmd_vo(args: argparse.Namespace) -> int:
+    from .vo import run_vo_folder
+
+    if args.intrinsics is not None and len(args.intrinsics) not in (4, 8):
+        raise UavposeError(f"--intrinsics: expected FX FY CX CY [K1 K2 P1 P2], got {len(args.intrinsics)} numbers")
+    intr = args.camera if args.camera else (tuple(args.intrinsics) if args.intrinsics else None)
+    s = run_vo_folder(args.input, Path(args.out), intrinsics=intr, times=args.times)
+    ms = s["ms_total_mean"]
+    print(f"frames read {s['frames_read']}, tracked {s['tracked']}, lost {s['lost']}, "
+          f"not initialized {s['not_initialized']}, segments {s['segments']}")
+    print(f"{1e3 / ms if ms > 0 else 0.0:.1f} fps (mean {ms:.1f} ms, median {s['ms_total_median']:.1f} ms per frame)")
+    print(f"wrote {args.out}/vo.tum, vo_summary.json")
     return 0
 
 
@@ -89,7 +118,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     s = run_recording(args.input, Path(args.out), vo=args.vo, gt=args.gt, range_path=args.range,
                       config_path=args.config, align_window=tuple(args.align_window) if args.align_window else None,
                       vo_format=args.vo_format, calib_path=args.calib, overwrite=args.overwrite,
-                      replay=not args.causal)
+                      replay=not args.causal, vo_frontend={"auto": None, "on": True, "off": False}[args.vo_frontend])
     w = s["alignment"]["window_since_first_imu_s"]
     print(f"aligned on [{w[0]:.2f}, {w[1]:.2f}] s since the first IMU stamp; {s['output']['poses']} poses "
           f"at {s['output']['rate_hz']:.1f} Hz")
@@ -99,6 +128,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"scale: {sc['estimate']:.4f} +- {sig} from {sc['pairs']} pairs ({'accepted' if sc['accepted'] else 'not accepted'})")
     if "metrics" in s:
         print(f"ATE (SE(3)-aligned, no scale correction): {s['metrics']['ate_se3_rmse_m']:.4f} m")
+    if s.get("vo_frontend"):
+        f = s["vo_frontend"]
+        print(f"VO front end: {f['frames_read']} frames, {f['tracked']} tracked, {f['segments']} segments")
     if s["simulated_streams"]:
         print(f"SIMULATED streams: {', '.join(s['simulated_streams'])}")
     if s.get("report_error"):
@@ -127,12 +159,24 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--seeds", help="a range of seeds A-B; prints the mean")
     d.add_argument("--out", help="output folder (trajectory.tum, metrics.json, config.yaml)")
+    d.add_argument("--vo-frontend", action="store_true",
+                   help="render frames along the flight and run uavpose's VO on them instead of the VO emulator (minutes)")
     d.set_defaults(func=cmd_demo)
     s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
     s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
+    s.add_argument("--images", action="store_true", help="also render grey camera frames into cam0/ (25 Hz, 752x480 PNG)")
     s.set_defaults(func=cmd_simulate)
+    v = sub.add_parser("vo", help="monocular visual odometry alone on an ASL folder (cam0) or a folder of images")
+    v.add_argument("input", help="ASL folder (mav0/cam0) or a folder of images sorted by name")
+    v.add_argument("--out", required=True, help="output folder (vo.tum, vo_summary.json)")
+    cg = v.add_mutually_exclusive_group()
+    cg.add_argument("--camera", help="camera calibration: an ASL/Kalibr sensor.yaml or a KITTI calib.txt")
+    cg.add_argument("--intrinsics", nargs="+", type=float, metavar="V",
+                    help="FX FY CX CY [K1 K2 P1 P2] (pinhole, radial-tangential)")
+    v.add_argument("--times", help="frame times, seconds per line (else data.csv, times.txt or numeric file names)")
+    v.set_defaults(func=cmd_vo)
     r = sub.add_parser("run", help="fuse a recording (ASL folder, ROS bag, ULog); write the run folder")
     r.add_argument("input", help="ASL folder, ROS 1 .bag, ROS 2 bag folder or PX4 .ulg")
     r.add_argument("--out", required=True, help="output folder (trajectory.tum, states.csv, summary.json, ...)")
@@ -147,6 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     r.add_argument("--causal", action="store_true",
                    help="keep the causal output of the scale phase (no replay with the buffered VO poses)")
+    r.add_argument("--vo-frontend", default="auto", choices=("auto", "on", "off"),
+                   help="run uavpose's VO on cam0 and fuse it (auto: when the recording has images and no VO)")
     r.set_defaults(func=cmd_run)
     a = sub.add_parser("augment", help="add SIMULATED range/magnetometer streams to a recording from its truth")
     a.add_argument("input", help="ASL folder, ROS bag or ULog with ground truth (or --gt)")

@@ -4,6 +4,7 @@ never prints."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +24,7 @@ from .pipeline import RunResult, run_pipeline
 from .run_output import write_innovations, write_scale, write_states
 from .sim.config import SimConfig
 from .sim.scenarios import default_config, simulate
+from .vo_loop import FrontendConfig
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,25 @@ class DemoConfig:
     scenario: str = "paper-outdoor"
     sim: SimConfig = field(default_factory=lambda: default_config("paper-outdoor"))
     estimator: Config = field(default_factory=Config)
+    vo_frontend: bool = False  # True: rendered frames through uavpose.vo replace the VO emulator
+    frontend: FrontendConfig = field(default_factory=FrontendConfig)
+
+
+# The filter's VO noise with the front end in the loop (uavpose.vo on rendered frames), chosen from
+# its measured accuracy on paper-outdoor (see frontend_demo_config).
+FRONTEND_SIGMA_P_M = 0.1
+FRONTEND_SIGMA_THETA_RAD = float(np.radians(1.0))
+
+
+def frontend_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
+    """The demo with the VO front end in the loop and the filter's VO noise set for it.
+
+    sigma_p / sigma_theta: the front end's own error on the rendered paper-outdoor flight, not the
+    emulator's (the default VisionConfig is sized from the paper's ORB-SLAM row)."""
+    est = Config()
+    vision = dataclasses.replace(est.vision, sigma_p_m=FRONTEND_SIGMA_P_M, sigma_theta_rad=FRONTEND_SIGMA_THETA_RAD)
+    return DemoConfig(scenario=scenario, sim=default_config(scenario), estimator=dataclasses.replace(est, vision=vision),
+                      vo_frontend=True)
 
 
 def result_trajectory(res: RunResult) -> Trajectory:
@@ -111,6 +132,10 @@ def mean_metrics(per_seed: list[dict]) -> dict:
         "sigma": float(np.mean([m["scale"]["sigma"] for m in per_seed])),
     }
     mean["rate_hz"] = float(np.mean([m["rate_hz"] for m in per_seed]))
+    if all("vo_frontend" in m for m in per_seed):
+        mean["vo_frontend"] = {k: float(np.mean([m["vo_frontend"][k] for m in per_seed]))
+                               for k in ("ate_sim3_m", "path_m", "ate_percent", "fps")
+                               if all(m["vo_frontend"].get(k) is not None for m in per_seed)}
     return mean
 
 
@@ -120,14 +145,23 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
     One seed: ``out_dir/`` holds the run folder (trajectory.tum, metrics.json, config.yaml,
     states.csv, innovations.csv, scale*.csv, groundtruth.tum, summary.json, report.html).
     Several: one such sub-folder per seed, and ``metrics.json`` and ``config.yaml`` at the top
-    with the per-seed values and their mean.
+    with the per-seed values and their mean. ``cfg.vo_frontend``: the VO poses come from
+    :mod:`uavpose.vo` on frames rendered along the flight (:func:`uavpose.vo_loop.frontend_dataset`)
+    instead of the emulator, and metrics.json gets a ``vo_frontend`` block (VO-alone Sim(3) ATE).
     """
     cfg = cfg or DemoConfig()
     per_seed = []
     for seed in seeds:
         ds = simulate(cfg.scenario, seed, cfg.sim)
+        fe = None
+        if cfg.vo_frontend:  # rendered frames -> uavpose.vo -> the dataset's VO (issue 5, item 4)
+            from .vo_loop import frontend_dataset, frontend_metrics
+
+            ds, fe = frontend_dataset(ds, cfg.frontend)
         res = run_pipeline(ds, cfg.estimator)
         m = score_run(ds, res)
+        if fe is not None:
+            m["vo_frontend"] = frontend_metrics(fe)
         m["seed"] = seed
         per_seed.append(m)
         if out_dir is not None:

@@ -93,6 +93,21 @@ def vo_from_file(path: str | Path, t0_ns: int, fmt: str = "auto") -> tuple[VoStr
         raise InputError(f"{path}: {e}") from e
 
 
+def frontend_vo(ds: Dataset) -> tuple[Dataset, dict]:
+    """``ds`` with its VO from :mod:`uavpose.vo` on its own frames (``cam0``), and the VO summary."""
+    from .vo_loop import vo_from_images
+
+    if ds.images is None or len(ds.images) == 0:
+        raise InputError(f"{ds.name}: --vo-frontend needs camera frames (cam0), the recording has none")
+    if ds.calib.camera is None:
+        raise InputError(f"{ds.name}: --vo-frontend needs the camera model (cam0/sensor.yaml or --calib)")
+    stream, summary = vo_from_images(ds.images, ds.calib.camera)
+    if len(stream) == 0:
+        raise InputError(f"{ds.name}: the VO front end tracked none of {summary['frames_read']} frames")
+    keep = ("frames_read", "tracked", "lost", "not_initialized", "segments", "ms_total_mean", "ms_total_median")
+    return dataclasses.replace(ds, vo=stream), {k: summary[k] for k in keep}
+
+
 def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, dict]:
     """An ASL ``range0`` folder (or its ``data.csv``): stream, sensor.yaml content, read report."""
     from .io.asl import _read_range  # the ASL reader's range0 parser (data.csv + sensor.yaml)
@@ -248,13 +263,15 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
                   gt: str | Path | None = None, range_path: str | Path | None = None,
                   config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
                   vo_format: str = "auto", calib_path: str | Path | None = None,
-                  overwrite: bool = False, replay: bool = True) -> dict:
+                  overwrite: bool = False, replay: bool = True, vo_frontend: bool | None = None) -> dict:
     """Run a recording and write its run folder; returns the summary (also ``summary.json``).
 
     The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
     failed run leaves nothing. ``calib_path``: an ASL folder whose ``sensor.yaml`` files give the
     calibration (a bag carries none). ``replay``: the scale phase's output from a second pass
     with the buffered VO poses (:func:`replay_scale_phase`); False keeps the causal output.
+    ``vo_frontend``: run :mod:`uavpose.vo` on the recording's cam0 frames and fuse its poses;
+    None (default) does so when the recording has images and no VO (no ``vo`` file, no vo0).
     """
     out_dir = Path(out_dir)
     _check_out_dir(out_dir, overwrite)
@@ -265,6 +282,10 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
         vo_stream, rep = vo_from_file(vo, ds.t0_ns, vo_format)
         ds = dataclasses.replace(ds, vo=vo_stream, meta={**ds.meta, "read_report": {**ds.meta.get("read_report", {}), "vo0": rep}})
         sources["vo"] = str(vo)
+    frontend = None
+    if vo_frontend or (vo_frontend is None and ds.vo is None and ds.images is not None):
+        ds, frontend = frontend_vo(ds)
+        sources["vo"] = "uavpose.vo front end on cam0"
     if gt is not None:
         ds = dataclasses.replace(ds, truth=truth_from_file(gt, ds.t0_ns))
         sources["truth"] = str(gt)
@@ -294,6 +315,8 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     summary = _summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
     mask = replayed.pop("mask") if replayed else None
     summary["replay"] = replayed or {"replayed": False}
+    if frontend is not None:
+        summary["vo_frontend"] = frontend
     truth_W = None
     if ds.truth is not None:
         truth_W = truth_in_world(ds.truth, res)
@@ -368,5 +391,5 @@ def _write_atomically(out_dir: Path, write) -> None:
         raise
 
 
-__all__ = ["run_recording", "vo_from_file", "range_from_folder", "resolve_config", "truth_in_world",
+__all__ = ["run_recording", "vo_from_file", "frontend_vo", "range_from_folder", "resolve_config", "truth_in_world",
            "range_axis_from_gravity", "replay_scale_phase", "read_calibration"]

@@ -33,7 +33,7 @@ import numpy as np
 
 from .dataset import CameraModel, Dataset, ImageStream, VoStream
 from .errors import InputError
-from .eval.alignment import align
+from .eval.alignment import Alignment, align
 from .eval.metrics import ate
 from .eval.trajectory import Trajectory
 from .geometry import quats_to_rots, rots_to_quats
@@ -169,7 +169,12 @@ def vo_alone_accuracy(ds: Dataset, stream: VoStream) -> dict:
             continue
         est = Trajectory(stream.t_s[sel], stream.p_VC[sel], stream.q_VC[sel])
         gt = Trajectory(stream.t_s[sel], T_WC[sel, :3, 3], rots_to_quats(T_WC[sel, :3, :3]))
-        est_a, al = align(est, gt, "sim3")
+        try:
+            est_a, al = align(est, gt, "sim3")
+            method = "sim3"
+        except InputError:  # positions on a line (the vertical take-off): rotation from the attitudes
+            al = _sim3_from_attitudes(est, gt)
+            est_a, method = al.apply(est), "sim3, rotation from attitudes (positions degenerate)"
         a = ate(est_a, gt)
         path = float(np.linalg.norm(np.diff(gt.p, axis=0), axis=1).sum())
         rmse = a["trans"]["rmse"]
@@ -177,11 +182,22 @@ def vo_alone_accuracy(ds: Dataset, stream: VoStream) -> dict:
             "frames": int(sel.sum()), "t_s": [float(est.t_s[0]), float(est.t_s[-1])],
             "ate_sim3_m": rmse, "ate_sim3_max_m": a["trans"]["max"], "ate_rot_deg": a["rot_deg"]["rmse"],
             "path_m": path, "ate_percent": 100.0 * rmse / path if path > 0 else float("nan"),
-            "sim3_scale_m_per_unit": float(al.s)}
+            "sim3_scale_m_per_unit": float(al.s), "alignment": method}
     first = out["segments"].get(str(int(stream.segment.min())), {}) if len(stream) else {}
     for k in ("ate_sim3_m", "path_m", "ate_percent", "ate_rot_deg", "sim3_scale_m_per_unit"):
         out[k] = first.get(k)
     return out
+
+
+def _sim3_from_attitudes(est: Trajectory, gt: Trajectory) -> Alignment:
+    """Sim(3) with ``R`` the chordal mean of ``R_gt R_estᵀ``, then ``s, t`` by least squares."""
+    M = np.einsum("nij,nkj->ik", gt.rotations(), est.rotations())
+    u, _, vt = np.linalg.svd(M)
+    R = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    x = est.p @ R.T
+    dx, dy = x - x.mean(axis=0), gt.p - gt.p.mean(axis=0)
+    s = float(np.sum(dx * dy) / max(np.sum(dx * dx), 1e-300))
+    return Alignment("sim3", R, gt.p.mean(axis=0) - s * x.mean(axis=0), s)
 
 
 def frontend_metrics(summary: dict) -> dict:

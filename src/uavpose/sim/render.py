@@ -106,27 +106,45 @@ def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray, wrap: bool = False) -
     return top * (1 - fy) + bot * fy
 
 
+_PAIR_CACHE: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _texel_pairs(tex: np.ndarray) -> np.ndarray:
+    """The periodic texture padded by one row and column, each texel paired (complex64) with its
+    right neighbour, so one gather fetches both: half the random memory reads (cached)."""
+    hit = _PAIR_CACHE.get(id(tex))
+    if hit is not None and hit[0] is tex:
+        return hit[1]
+    pad = np.pad(tex, ((0, 1), (0, 1)), mode="wrap").ravel()
+    pair = np.empty(pad.size, np.complex64)
+    pair.real = pad
+    pair.imag = np.r_[pad[1:], pad[:1]]
+    _PAIR_CACHE.clear()
+    _PAIR_CACHE[id(tex)] = (tex, pair)
+    return pair
+
+
 def _sample_wrapped(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear lookup at texel coordinates (x, y) of a periodic texture (period n texels)."""
+    """Bilinear lookup at texel coordinates (x, y) of a periodic texture (period n texels).
+    Non-finite coordinates give an arbitrary texel (the caller masks them)."""
     n = tex.shape[0]
-    fin = np.isfinite(x) & np.isfinite(y)
-    x = np.where(fin, x, np.float32(0)) % np.float32(n)
-    y = np.where(fin, y, np.float32(0)) % np.float32(n)
-    x0f = np.minimum(np.floor(x), np.float32(n - 1))
-    y0f = np.minimum(np.floor(y), np.float32(n - 1))
-    fx = x - x0f
-    fy = y - y0f
-    x0 = x0f.astype(np.int32)
-    y0 = y0f.astype(np.int32)
-    x1 = x0 + 1
-    x1[x1 == n] = 0
-    r0 = y0 * np.int32(n)
-    r1 = (y0 + 1) * np.int32(n)
-    r1[r1 == n * n] = 0
-    flat = tex.ravel()
-    top = flat[r0 + x0] * (1 - fx) + flat[r0 + x1] * fx
-    bot = flat[r1 + x0] * (1 - fx) + flat[r1 + x1] * fx
-    return top * (1 - fy) + bot * fy
+    pair = _texel_pairs(tex)
+    with np.errstate(invalid="ignore"):
+        xf, yf = np.floor(x), np.floor(y)
+        fx, fy = x - xf, y - yf
+        xi, yi = xf.astype(np.int32), yf.astype(np.int32)
+    if n & (n - 1) == 0:
+        xi &= np.int32(n - 1)
+        yi &= np.int32(n - 1)
+    else:
+        xi %= np.int32(n)
+        yi %= np.int32(n)
+    i = yi * np.int32(n + 1) + xi
+    t = pair[i]
+    b = pair[i + (n + 1)]
+    top = t.real + (t.imag - t.real) * fx
+    bot = b.real + (b.imag - b.real) * fx
+    return top + (bot - top) * fy
 
 
 def _screen_rect(T_WC: np.ndarray, cam: CameraModel, corners: np.ndarray) -> tuple[int, int, int, int] | None:
