@@ -72,7 +72,7 @@ def test_tiled_ground_repeats_every_extent_and_samples_bilinearly():
         assert np.abs(_sample_wrapped(tex, x, y) - ref).max() < 1e-5
     world = make_world(2, extent_m=8.0, texels=256, n_rects=300, n_boxes=0, wrap=True)
     T = np.array([[0.0, 0, 1, 3.0], [-1, 0, 0, 2.0], [0, -1, 0, 1.5], [0, 0, 0, 1]])
-    T[:3, :3] = T[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.6), -np.sin(0.6)], [0, np.sin(0.6), np.cos(0.6)]])
+    T[:3, :3] = T[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.6), np.sin(0.6)], [0, -np.sin(0.6), np.cos(0.6)]])
     a = render_frame(T, default_camera(), world)
     T2 = T.copy()
     T2[:2, 3] += [8.0, -16.0]  # whole periods away
