@@ -1,0 +1,266 @@
+"""The streaming estimator after alignment (DESIGN.md section 8): push measurements in time
+order, read the state. It owns the ESKF, the scale pairs and T_WV; :mod:`uavpose.pipeline` runs a
+whole dataset through it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .align import AlignmentResult
+from .config import Config
+from .dataset import Calibration
+from .errors import InputError
+from .eskf import Eskf, check_unit_quaternion
+from .frames import R_WV_from_frame, VoAnchor
+from .geometry import quat_to_rot
+from .models.mag import mag_heading_model
+from .models.range_height import range_height_model, tilt_cosine
+from .models.visual_pose import visual_pose_model, vo_to_world
+from .scale import ScaleEstimator
+
+
+@dataclass
+class StreamCounts:
+    """Per-stream bookkeeping (summary.json): read = used + gated + unused + late + dropped."""
+
+    read: int = 0
+    used: int = 0
+    gated: int = 0
+    unused: int = 0  # arrived in a phase that does not fuse it (before scale, no T_WV, out of reach)
+    late: int = 0
+    dropped: int = 0  # malformed, refused before it reached the filter
+
+
+@dataclass
+class _ScaleFrame:
+    t_s: float
+    p_VC: np.ndarray
+    R_VC: np.ndarray
+    z_filter: float = 0.0  # camera height in W from the range-aided filter at t_s [m]
+    h_C: float | None = None  # camera height used for the pair [m]; None until known valid
+
+
+@dataclass
+class Estimator:
+    """Streaming estimator after alignment (DESIGN.md section 8). Push measurements in time order."""
+
+    cfg: Config
+    calib: Calibration
+    alignment: AlignmentResult
+    ground_z_m: float = 0.0
+    use_range_height: bool = True
+    use_mag_heading: bool = False
+    counts: dict[str, StreamCounts] = field(default_factory=dict)
+    scale: ScaleEstimator | None = None
+    anchor: VoAnchor | None = None
+    scale_value: float | None = None
+    fusing_since_s: float | None = None
+    _frames: list[_ScaleFrame] = field(default_factory=list)
+    _first: tuple | None = None  # (t, R_WB, p_WB, p_VC, R_VC) of the segment's first frame
+    _last_range: tuple[float, float | None] | None = None
+    _segment: int | None = None
+    fixed_vo_frame: tuple[float, np.ndarray] | None = None  # (lambda, T_WV) known by calibration
+
+    def __post_init__(self) -> None:
+        self.kf: Eskf = self.alignment.filter
+        self.scale = ScaleEstimator(self.cfg.scale)
+        if self.fixed_vo_frame is not None:  # the paper fixes them by calibration (DESIGN.md 7)
+            lam, T_WV = self.fixed_vo_frame
+            self.scale_value = float(lam)
+            self.anchor = VoAnchor(np.asarray(T_WV)[:3, :3], np.asarray(T_WV)[:3, 3], np.zeros(3), 0)
+        for s in ("imu", "range", "vo", "mag"):
+            self.counts[s] = StreamCounts()
+
+    # ------------------------------------------------------------ IMU
+
+    def push_imu_batch(self, t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray) -> dict[str, np.ndarray]:
+        """Propagate through IMU samples (validated stream); returns per-sample outputs."""
+        n = len(t_s)
+        self.counts["imu"].read += n
+        out = self.kf.predict_batch(t_s, gyro, acc)
+        self.counts["imu"].used += n
+        return out
+
+    def _late(self, stream: str, t_s: float) -> bool:
+        if t_s < self.kf.t_s - 1e-12:
+            self.counts[stream].late += 1
+            return True
+        return False
+
+    # ------------------------------------------------------------ range
+
+    def push_range(self, t_s: float, range_m: float) -> None:
+        """A range reading at the filter's current time (the caller propagated to ``t_s``)."""
+        c = self.counts["range"]
+        c.read += 1
+        if self._late("range", t_s):
+            return
+        R_WB = quat_to_rot(self.kf.x.q_WB)
+        T_BR = self.calib.T_BR
+        valid = (
+            T_BR is not None
+            and np.isfinite(range_m)
+            and self.calib.range_min_m <= range_m <= self.calib.range_max_m
+            and tilt_cosine(R_WB, T_BR) >= np.cos(self.cfg.scale.max_tilt_rad)
+        )
+        if not valid:
+            c.unused += 1
+            self._resolve_frames(t_s, None)
+            self._last_range = (t_s, None)
+            return
+        if self.use_range_height:
+            rec = self.kf.update(*range_height_model(self.kf.x, range_m, T_BR, self.ground_z_m, self.cfg.vision.range_sigma_m), kind="range_height")
+            accepted = rec.accepted
+        else:
+            accepted = True
+        c.used += accepted
+        c.gated += not accepted
+        h_C = None
+        if accepted:  # a gated reading (spurious echo) gives no scale height either
+            R_WB = quat_to_rot(self.kf.x.q_WB)
+            h_C = range_m * tilt_cosine(R_WB, T_BR) + float((R_WB @ (self.calib.T_BC[:3, 3] - T_BR[:3, 3]))[2])
+        self._resolve_frames(t_s, h_C)
+        self._last_range = (t_s, h_C)
+
+    def _resolve_frames(self, t_s: float, h_C: float | None) -> None:
+        """Give the queued scale frames their range height, interpolated between two valid readings."""
+        if not self._frames or self._last_range is None:
+            return
+        t_prev, h_prev = self._last_range
+        for fr in self._frames:
+            if fr.h_C is None and t_prev <= fr.t_s <= t_s and h_prev is not None and h_C is not None:
+                if self.cfg.scale.height_source == "filter":
+                    fr.h_C = fr.z_filter
+                else:
+                    a = (fr.t_s - t_prev) / (t_s - t_prev) if t_s > t_prev else 0.0
+                    fr.h_C = (1 - a) * h_prev + a * h_C
+        self._make_pairs(t_s)
+
+    def _make_pairs(self, t_now: float) -> None:
+        """Pairs ``pair_dt_s`` apart with heights at both ends (DESIGN.md section 6). Each end is
+        the mean of ``end_frames`` consecutive frames (VO position and height), which divides
+        the VO's frame-to-frame jitter by sqrt(end_frames) without changing the baseline."""
+        frames = self._frames
+        k = max(1, self.cfg.scale.end_frames)
+        stale = t_now - 0.2
+        while len(frames) >= 2:
+            if any(f.h_C is None for f in frames[:k]):
+                if any(f.h_C is None and f.t_s < stale for f in frames[:k]):
+                    frames.pop(0)  # never got a valid height (dropout, spurious echo, out of reach)
+                    continue
+                return
+            j = next((i for i, f in enumerate(frames) if f.t_s - frames[0].t_s >= self.cfg.scale.pair_dt_s - 1e-6), None)
+            if j is None or len(frames) < j + k:
+                return
+            end = frames[j:j + k]
+            if any(f.h_C is None for f in end):
+                if any(f.h_C is None and f.t_s < stale for f in end):
+                    frames.pop(0)
+                    continue
+                return
+            start = frames[:k]
+            dp = np.mean([f.p_VC for f in end], axis=0) - np.mean([f.p_VC for f in start], axis=0)
+            dh = float(np.mean([f.h_C for f in end]) - np.mean([f.h_C for f in start]))
+            z = float((self.R_WV_estimate() @ dp)[2])
+            pair = self.scale.add(start[0].t_s, end[0].t_s, z, dh)
+            if pair.used and self.anchor is not None and self.scale.accepted():
+                # later vertical motion re-estimates lambda; T_WV moves with it (DESIGN.md 6, 7)
+                self.scale_value = self.scale.estimate()[0]
+            del frames[:j]
+
+    # ------------------------------------------------------------ VO
+
+    def push_vo(self, t_s: float, p_VC: np.ndarray, q_VC: np.ndarray, segment: int = 0) -> None:
+        """A VO camera pose in V at the filter's current time."""
+        c = self.counts["vo"]
+        c.read += 1
+        try:
+            check_unit_quaternion(q_VC, "vo.q_VC", tol=1e-3)
+            if not np.isfinite(p_VC).all():
+                raise InputError("vo.p_VC: non-finite value")
+        except InputError:
+            c.dropped += 1
+            return
+        if self._late("vo", t_s):
+            return
+        R_VC = quat_to_rot(np.asarray(q_VC) / np.linalg.norm(q_VC))
+        if self._segment is not None and segment != self._segment and self.fixed_vo_frame is None:
+            self._new_segment()
+        self._segment = segment
+        x = self.kf.x
+        R_WB = quat_to_rot(x.q_WB)
+        if self._first is None:  # the frame that defines V (identity in ORB-SLAM's output)
+            self._first = (t_s, R_WB, x.p_WB.copy(), np.asarray(p_VC, float), R_VC)
+        if self.anchor is None:
+            self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
+            if not self.scale.accepted():
+                c.unused += 1
+                return
+            self.scale_value = self.scale.estimate()[0]
+            self.anchor = self._anchor_at_first(segment)
+            self._frames.clear()
+        elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
+            self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
+            if len(self._frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
+                del self._frames[0]
+        if self.fusing_since_s is None:
+            self.fusing_since_s = t_s
+        p_WC, R_WC = vo_to_world(np.asarray(p_VC, float), R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
+        v = self.cfg.vision
+        rec = self.kf.update(*visual_pose_model(x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad), kind="visual_pose")
+        if rec.accepted:
+            c.used += 1
+        else:
+            c.gated += 1
+
+    def _scale_frame(self, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray) -> _ScaleFrame:
+        z = float(self.kf.x.p_WB[2] + (R_WB @ self.calib.T_BC[:3, 3])[2])
+        return _ScaleFrame(t_s, np.asarray(p_VC, float), R_VC, z_filter=z)
+
+    def _anchor_at_first(self, segment: int) -> VoAnchor:
+        """``T_WV`` from the segment's first frame (DESIGN.md 7 with k0 = the frame that defines V).
+
+        Deviation from DESIGN.md 7 (k0 = first pose after the scale is accepted): V is the camera
+        frame of the map's first pose, so the filter's attitude there and ``R_BC`` give ``R_WV``
+        with only that frame's VO error (zero for ORB-SLAM, whose first pose is the identity); a
+        later frame would carry its whole VO attitude error (the paper's VO: 3-4 deg) into every
+        fused pose. The lever arm and ``p_VC(k0)`` enter as DESIGN.md 7 writes them.
+        """
+        _, R_WB, p_WB, p_VC, R_VC = self._first
+        R_BC = self.calib.T_BC[:3, :3]
+        return VoAnchor.at_frame(R_WB, p_WB, self.calib.T_BC, p_VC, R_WV_from_frame(R_WB, R_BC, R_VC), segment)
+
+    def R_WV_estimate(self) -> np.ndarray | None:
+        """``R_WV`` as the scale pairs use it: from the first frame of the segment."""
+        if self.anchor is not None:
+            return self.anchor.R_WV
+        if self._first is None:
+            return None
+        _, R_WB, _, _, R_VC = self._first
+        return R_WV_from_frame(R_WB, self.calib.T_BC[:3, :3], R_VC)
+
+    def _new_segment(self) -> None:
+        """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
+        self.anchor = None
+        self._first = None
+        self.scale = ScaleEstimator(self.cfg.scale)
+        self._frames.clear()
+
+    # ------------------------------------------------------------ magnetometer
+
+    def push_mag(self, t_s: float, field_B: np.ndarray) -> None:
+        c = self.counts["mag"]
+        c.read += 1
+        if self._late("mag", t_s):
+            return
+        if not self.use_mag_heading:
+            c.unused += 1
+            return
+        rec = self.kf.update(
+            *mag_heading_model(self.kf.x, field_B, self.calib.mag_declination_rad, self.cfg.align.mag_heading_sigma_rad),
+            kind="mag_heading",
+        )
+        c.used += rec.accepted
+        c.gated += not rec.accepted
