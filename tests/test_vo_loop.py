@@ -126,6 +126,9 @@ def test_frontend_dataset_replaces_the_emulator(short, monkeypatch):
     ds, summary = frontend_dataset(short)
     assert ds.vo is not short.vo and len(ds.vo) == summary["tracked"]
     assert ds.imu is short.imu and "accuracy" in summary
+    # the VO's metres per unit and T_WV are the Sim(3) fit's, not the emulator's
+    assert ds.meta["scale_truth"] == summary["accuracy"]["sim3_scale_m_per_unit"] != short.meta["scale_truth"]
+    assert np.shape(ds.meta["T_WV_truth"]) == (4, 4) and ds.meta["vo_start_s"] == ds.vo.t_s[0]
     assert set(ds.vo.t_s) <= set(np.round(short.truth.t_s[cut], 9))
 
 
@@ -207,3 +210,23 @@ def test_demo_with_the_frontend_seed0(tmp_path):
     f = m["fused"]
     assert f["x"]["rmse"] <= 0.495 and f["y"]["rmse"] <= 0.995
     assert f["roll"]["rmse"] <= 1.915 and f["pitch"]["rmse"] <= 1.915 and f["yaw"]["rmse"] <= 2.235
+
+
+# measured 0.033 m (seed 0; the VO emulator run of the same recording: 0.157 m)
+ATE_SHORT_RUN_M = 0.10
+
+
+@pytest.mark.slow
+def test_simulate_images_then_run_with_the_frontend(short, tmp_path):
+    """`uavpose simulate short-flight --images` then `uavpose run --vo-frontend on`: the product chain
+    through PNG files (cam0), with the emulator's vo0 ignored."""
+    from uavpose.run import run_recording
+
+    write_asl_with_images(short, tmp_path / "rec")
+    s = run_recording(tmp_path / "rec", tmp_path / "out", vo_frontend=True)
+    fe = s["vo_frontend"]
+    assert s["sources"]["vo"] == "uavpose.vo front end on cam0"
+    assert fe["frames_read"] == len(frame_indices(short, FrontendConfig())) and fe["segments"] == 1
+    assert fe["tracked"] >= 0.95 * fe["frames_read"]
+    assert s["scale"]["accepted"]
+    assert s["metrics"]["ate_se3_rmse_m"] < ATE_SHORT_RUN_M

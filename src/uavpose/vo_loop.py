@@ -146,8 +146,11 @@ def frontend_dataset(ds: Dataset, cfg: FrontendConfig | None = None) -> tuple[Da
     stream, summary = run_frontend(ds, cfg)
     if len(stream) == 0:
         raise InputError(f"{ds.name}: the VO front end tracked no frame ({summary['frames_read']} rendered)")
-    summary["accuracy"] = vo_alone_accuracy(ds, stream)
-    meta = {**ds.meta, "vo_source": "uavpose.vo front end on rendered frames"}
+    summary["accuracy"] = acc = vo_alone_accuracy(ds, stream)
+    # the emulator's lambda and T_WV do not describe this VO: the Sim(3) fit of its first segment does
+    meta = {**ds.meta, "vo_source": "uavpose.vo front end on rendered frames", "vo_start_s": float(stream.t_s[0]),
+            "scale_truth": acc["sim3_scale_m_per_unit"], "T_WV_truth": acc["T_WV_sim3"],
+            "scale_truth_source": "Sim(3) fit of the VO's first segment to the true camera positions"}
     return dataclasses.replace(ds, vo=stream, meta=meta), summary
 
 
@@ -182,9 +185,9 @@ def vo_alone_accuracy(ds: Dataset, stream: VoStream) -> dict:
             "frames": int(sel.sum()), "t_s": [float(est.t_s[0]), float(est.t_s[-1])],
             "ate_sim3_m": rmse, "ate_sim3_max_m": a["trans"]["max"], "ate_rot_deg": a["rot_deg"]["rmse"],
             "path_m": path, "ate_percent": 100.0 * rmse / path if path > 0 else float("nan"),
-            "sim3_scale_m_per_unit": float(al.s), "alignment": method}
+            "sim3_scale_m_per_unit": float(al.s), "T_WV_sim3": _pose(al.R, al.t).tolist(), "alignment": method}
     first = out["segments"].get(str(int(stream.segment.min())), {}) if len(stream) else {}
-    for k in ("ate_sim3_m", "path_m", "ate_percent", "ate_rot_deg", "sim3_scale_m_per_unit"):
+    for k in ("ate_sim3_m", "path_m", "ate_percent", "ate_rot_deg", "sim3_scale_m_per_unit", "T_WV_sim3"):
         out[k] = first.get(k)
     return out
 
@@ -265,6 +268,12 @@ def vo_from_images(images: ImageStream, camera: CameraModel, config: VoConfig | 
     else:
         frames = zip(images.t_s.tolist(), images.frames)
     return run_vo(frames, camera, config)
+
+
+def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
 
 
 def _truth(ds: Dataset):
