@@ -24,7 +24,7 @@ from .pipeline import RunResult, run_pipeline
 from .run_output import write_innovations, write_scale, write_states
 from .sim.config import SimConfig
 from .sim.scenarios import default_config, simulate
-from .vo_loop import FrontendConfig
+from .vo_loop import FrontendConfig, frontend_dataset, frontend_metrics
 
 
 @dataclass(frozen=True)
@@ -38,8 +38,12 @@ class DemoConfig:
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
 
 
-# The filter's VO noise with the front end in the loop (uavpose.vo on rendered frames), chosen from
-# its measured accuracy on paper-outdoor (see frontend_demo_config).
+# The filter's VO noise with the front end in the loop (uavpose.vo on rendered frames), from its
+# accuracy measured on paper-outdoor seed 0: per frame (40 ms) 2.0 cm and 0.075 deg RMS of motion
+# error; VO alone after Sim(3) alignment 0.10 m and 0.76 deg (ATE), mostly slow drift, not jitter.
+# sigma_p = that ATE, sigma_theta = 1 deg (the attitude ATE rounded up). Pose NEES stays far above
+# 6 with any white sigma (mean ~7700 here; ~340 with sigma_p = 1 m): the VO's error in W is
+# dominated by biases (the 0.7 % error of the take-off scale, V's tilt), not white noise.
 FRONTEND_SIGMA_P_M = 0.1
 FRONTEND_SIGMA_THETA_RAD = float(np.radians(1.0))
 
@@ -155,8 +159,6 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
         ds = simulate(cfg.scenario, seed, cfg.sim)
         fe = None
         if cfg.vo_frontend:  # rendered frames -> uavpose.vo -> the dataset's VO (issue 5, item 4)
-            from .vo_loop import frontend_dataset, frontend_metrics
-
             ds, fe = frontend_dataset(ds, cfg.frontend)
         res = run_pipeline(ds, cfg.estimator)
         m = score_run(ds, res)
