@@ -53,7 +53,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"VO alone (Sim(3)-aligned): ATE {fe['ate_sim3_m']:.3f} m over {fe['path_m']:.1f} m = "
               f"{fe['ate_percent']:.2f} % of the path{counts}; VO {fe['fps']:.1f} fps")
     if out:
-        print(f"wrote {out}/trajectory.tum, metrics.json, config.yaml")
+        where = f"{out}/report.html and the run files" if len(seeds) == 1 else f"{out}/seed_NN/ per seed and {out}/metrics.json (per seed and mean)"
+        print(f"wrote {where}")
     return 0
 
 
