@@ -30,9 +30,6 @@ Conventions (documented here once):
 from __future__ import annotations
 
 import dataclasses
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +48,7 @@ from .eval.trajectory import Trajectory
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
 from .io import read_dataset, read_trajectory
 from .io.assemble import to_seconds
+from .io.atomic import write_dir_atomically
 from .pipeline import RunResult, run_pipeline
 from .run_output import write_run_folder
 
@@ -323,7 +321,7 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
         summary["metrics"] = metrics_blocks(truth_W, ds.truth, res)
         if res is not causal:
             summary["metrics"]["ate_se3_rmse_m_causal"] = metrics_blocks(truth_W, ds.truth, causal)["ate_se3_rmse_m"]
-    _write_atomically(out_dir, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W, mask))
+    write_dir_atomically(out_dir, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W, mask))
     return summary
 
 
@@ -373,22 +371,6 @@ def _summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source
     }
 
 
-def _write_atomically(out_dir: Path, write) -> None:
-    """Build the folder under a temporary name beside ``out_dir``, then rename it into place."""
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
-    try:
-        write(tmp)
-        old = None
-        if out_dir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".old", dir=out_dir.parent))
-            os.replace(out_dir, old / "x")
-        os.replace(tmp, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
 
 
 __all__ = ["run_recording", "vo_from_file", "frontend_vo", "range_from_folder", "resolve_config", "truth_in_world",

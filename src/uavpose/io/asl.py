@@ -18,9 +18,6 @@ report's ``gaps`` and warned about.
 from __future__ import annotations
 
 import logging
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +26,7 @@ from ..dataset import Calibration, Dataset
 from ..errors import InputError
 from ..geometry import pose_inv
 from .asl_write import write_mav0
+from .atomic import write_dir_atomically
 from .assemble import NsStreams, build_dataset
 from .asl_yaml import imu_noise, load_yaml, matrix4, number, read_camera_yaml
 from .checks import check_acc, check_gyro, check_mag, count_gaps, mag_factor_to_ut, unit_quaternion_rows
@@ -265,20 +263,7 @@ def write_asl(ds: Dataset, path: str | Path, overwrite: bool = False) -> Path:
     occupied = path.exists() and (not path.is_dir() or any(path.iterdir()))
     if occupied and not overwrite:
         raise InputError(f"{path}: exists already (pass overwrite=True to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
-        write_mav0(ds, tmp / "mav0")
-        old = None
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
-            os.replace(path, old / "x")
-        os.replace(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    write_dir_atomically(path, lambda tmp: write_mav0(ds, tmp / "mav0"))
     return path / "mav0"
 
 
