@@ -21,9 +21,6 @@ camera poses are lifted by ``-ground_z_m`` before rendering. The ground texture 
 from __future__ import annotations
 
 import dataclasses
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +34,7 @@ from .eval.alignment import Alignment, align
 from .eval.metrics import ate
 from .eval.trajectory import Trajectory
 from .geometry import quats_to_rots, rots_to_quats
+from .io.atomic import write_dir_atomically
 from .io.png import encode_png_gray
 from .sim.render import World, make_world, render_frame
 from .vo import VoConfig, run_vo
@@ -229,14 +227,13 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
     path = Path(path)
     if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
         raise InputError(f"{path}: exists already (pass overwrite=True to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
+    lines = ["#timestamp [ns],filename"]
+
+    def write(tmp: Path) -> None:
         mav0 = tmp / "mav0"
         write_mav0(ds, mav0)
         cam0 = mav0 / "cam0"
         (cam0 / "data").mkdir(parents=True, exist_ok=True)
-        lines = ["#timestamp [ns],filename"]
         for t, img in render_frames(ds, cfg):
             t_ns = int(ds.t0_ns) + int(round(t * 1e9))
             (cam0 / "data" / f"{t_ns}.png").write_bytes(encode_png_gray(img))
@@ -244,16 +241,8 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
         (cam0 / "data.csv").write_text("\n".join(lines) + "\n")
         (cam0 / "sensor.yaml").write_text(sensor_yaml("camera", "camera (uavpose, rendered frames)", ds.calib.T_BC,
                                                       camera_fields(_camera(ds)), True))
-        old = None
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
-            os.replace(path, old / "x")
-        os.replace(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    write_dir_atomically(path, write)
     return {"frames": len(lines) - 1, "imu": len(ds.imu), "vo": len(ds.vo) if ds.vo is not None else 0}
 
 
