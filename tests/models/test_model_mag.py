@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from uavpose.align import world_field_direction
-from uavpose.eskf import Idx, NominalState, inject
+from uavpose.eskf import Idx, NominalState
 from uavpose.geometry import quat_to_rot, rot_to_quat, rpy_to_rot
 from uavpose.models.mag import mag_heading_model
+from model_jacobian import numeric_h
 
 SEED = 17
 INCL, DECL = np.radians(45.0), np.radians(-3.0)
@@ -25,13 +26,6 @@ def _field_B(x: NominalState) -> np.ndarray:
     return 50.0 * quat_to_rot(x.q_WB).T @ world_field_direction(INCL, DECL)
 
 
-def _numeric_h(fn, x: NominalState, eps: float = 1e-6) -> np.ndarray:
-    h = np.empty((1, 15))
-    for i in range(15):
-        e = np.zeros(15)
-        e[i] = eps
-        h[:, i] = (fn(inject(x, -e)) - fn(inject(x, e))) / (2 * eps)
-    return h
 
 
 @pytest.mark.parametrize("rpy_deg", [(15.0, -10.0, 40.0), (-30.0, 20.0, 175.0), (5.0, 35.0, -100.0)])
@@ -40,7 +34,7 @@ def test_h_matches_numeric_derivative(rpy_deg) -> None:
     field = _field_B(x)
     r, H, R = mag_heading_model(x, field, DECL, np.radians(1.0))
     assert abs(r[0]) < 1e-12
-    hn = _numeric_h(lambda s: mag_heading_model(s, field, DECL, np.radians(1.0))[0], x)
+    hn = numeric_h(lambda s: mag_heading_model(s, field, DECL, np.radians(1.0))[0], x)
     np.testing.assert_allclose(H, hn, rtol=0, atol=1e-8)
     assert np.abs(H[0, Idx.theta]).max() > 0.3
     np.testing.assert_array_equal(np.delete(H[0], np.r_[3:6]), 0.0)

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uavpose.eskf import Idx, NominalState, inject
+from uavpose.eskf import Idx, NominalState
 from uavpose.geometry import make_pose, quat_to_rot, rot_to_quat, rpy_to_rot
 from uavpose.models.range_height import range_height_model, tilt_cosine
+from model_jacobian import numeric_h
 
 SEED = 11
 # beam along the sensor's +z: pointing down (roll pi) with a 4 deg mounting tilt, offset lever arm
@@ -29,13 +30,6 @@ def _range_of(x: NominalState) -> float:
     return height / tilt_cosine(r, T_BR)
 
 
-def _numeric_h(fn, x: NominalState, eps: float = 1e-6) -> np.ndarray:
-    h = np.empty((1, 15))
-    for i in range(15):
-        e = np.zeros(15)
-        e[i] = eps
-        h[:, i] = (fn(inject(x, -e)) - fn(inject(x, e))) / (2 * eps)
-    return h
 
 
 def test_tilt_cosine_is_one_for_level_down_beam() -> None:
@@ -50,13 +44,13 @@ def test_h_matches_numeric_derivative(rpy_deg) -> None:
     rng_m = _range_of(x)
     r, H, R = range_height_model(x, rng_m, T_BR, GROUND_Z, 0.02)
     assert abs(r[0]) < 1e-14
-    hn = _numeric_h(lambda s: range_height_model(s, rng_m, T_BR, GROUND_Z, 0.02)[0], x)
+    hn = numeric_h(lambda s: range_height_model(s, rng_m, T_BR, GROUND_Z, 0.02)[0], x)
     np.testing.assert_allclose(H, hn, rtol=0, atol=1e-8)
     assert np.abs(H[0, Idx.theta]).max() > 0.05  # non-level: the attitude columns matter
     np.testing.assert_array_equal(H[0, 6:], 0.0)
     np.testing.assert_allclose(R, [[0.02**2]])
     # off the truth the Jacobian is still the derivative (the model is smooth in the reading)
-    hn2 = _numeric_h(lambda s: range_height_model(s, 1.3 * rng_m, T_BR, GROUND_Z, 0.02)[0], x)
+    hn2 = numeric_h(lambda s: range_height_model(s, 1.3 * rng_m, T_BR, GROUND_Z, 0.02)[0], x)
     np.testing.assert_allclose(range_height_model(x, 1.3 * rng_m, T_BR, GROUND_Z, 0.02)[1], hn2, rtol=0, atol=1e-8)
 
 

@@ -9,6 +9,7 @@ import pytest
 from uavpose.eskf import Idx, NominalState, inject
 from uavpose.geometry import make_pose, pose_inv, quat_to_rot, rot_to_quat, rpy_to_rot, so3_exp
 from uavpose.models.visual_pose import visual_pose_model, vo_to_world
+from model_jacobian import numeric_h
 
 SEED = 7
 # camera looking forward and 30 deg down, mounted 12 cm ahead, 5 cm right, 3 cm below the IMU
@@ -26,14 +27,6 @@ def _camera(x: NominalState) -> tuple[np.ndarray, np.ndarray]:
     return x.p_WB + r @ T_BC[:3, 3], r @ R_BC
 
 
-def _numeric_h(fn, x: NominalState, m: int, eps: float = 1e-6) -> np.ndarray:
-    """Column i: (r(inject(x, -eps e_i)) - r(inject(x, +eps e_i))) / (2 eps), i.e. r decreases by H dx."""
-    h = np.empty((m, 15))
-    for i in range(15):
-        e = np.zeros(15)
-        e[i] = eps
-        h[:, i] = (fn(inject(x, -e)) - fn(inject(x, e))) / (2 * eps)
-    return h
 
 
 def test_h_matches_numeric_derivative_at_zero_residual() -> None:
@@ -41,7 +34,7 @@ def test_h_matches_numeric_derivative_at_zero_residual() -> None:
     p_meas, r_meas = _camera(x)
     r, H, R = visual_pose_model(x, p_meas, r_meas, T_BC, 0.05, 0.01)
     np.testing.assert_allclose(r, 0.0, atol=1e-14)
-    hn = _numeric_h(lambda s: visual_pose_model(s, p_meas, r_meas, T_BC, 0.05, 0.01)[0], x, 6)
+    hn = numeric_h(lambda s: visual_pose_model(s, p_meas, r_meas, T_BC, 0.05, 0.01)[0], x)
     np.testing.assert_allclose(H, hn, rtol=0, atol=1e-8)
     np.testing.assert_allclose(H[3:6, Idx.theta], R_BC.T, atol=1e-15)
     # the paper's I_3 block (P30) is wrong for this R_BC
@@ -60,7 +53,7 @@ def test_h_at_nonzero_residual_and_residual_linearization(size: float) -> None:
     p_meas, r_meas = _camera(inject(x, dx))
     r, H, _ = visual_pose_model(x, p_meas, r_meas, T_BC, 0.05, 0.01)
     assert np.abs(r - H @ dx).max() < 2.0 * np.linalg.norm(dx) ** 2
-    hn = _numeric_h(lambda s: visual_pose_model(s, p_meas, r_meas, T_BC, 0.05, 0.01)[0], x, 6)
+    hn = numeric_h(lambda s: visual_pose_model(s, p_meas, r_meas, T_BC, 0.05, 0.01)[0], x)
     assert np.abs(H - hn).max() < 0.6 * np.linalg.norm(r[3:6]) + 1e-8
     np.testing.assert_allclose(H[0:3], hn[0:3], rtol=0, atol=1e-8)  # the position rows are exact
 
