@@ -66,7 +66,6 @@ class ScaleConfig:
     min_pairs: int = 8  # pairs needed before vision is fused [-]
     max_rel_sigma: float = 0.02  # accepted when sigma/lambda below this [-]
     outlier_sigma: float = 4.0  # a pair further than this many residual sigmas is dropped [-]
-    min_climb_rate_m_s: float = 0.15  # vertical speed that makes a pair interval "vertical motion" [m/s]
     max_tilt_rad: float = math.radians(20.0)  # range readings beyond this tilt are not used [rad]
     # "range": the paper's h_i, range heights interpolated at the frame times. "filter": the
     # camera height of the range-aided INS at the frame times, used only between two accepted
@@ -92,8 +91,6 @@ class FilterConfig:
 
     gravity_m_s2: float = 9.81
     gate_probability: float = 0.999  # chi-square gate of every update [-]
-    initial_p_sigma_m: float = 0.01
-    initial_v_sigma_m_s: float = 0.01
     snapshot_period_s: float = 1.0  # full (x, P) kept this often for consistency checks [s]
 
 
