@@ -50,30 +50,26 @@ def _read_or_project_error(read, path: Path) -> None:
 corruption = st.tuples(st.lists(st.tuples(st.integers(0, 10**7), st.integers(0, 255)), max_size=20), st.floats(0.05, 1.0))
 
 
-@SETTINGS
-@given(corruption)
-def test_corrupted_ros1_bag(originals, c):
-    with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "x.bag"
-        p.write_bytes(_corrupt(originals["bag1"].read_bytes(), *c))
-        _read_or_project_error(read_bag, p)
-
-
-@SETTINGS
-@given(corruption)
-def test_corrupted_ros2_bag(originals, c):
-    with tempfile.TemporaryDirectory() as d:
-        dst = Path(d) / "x"
+def _victim(originals, kind: str, d: Path) -> tuple[Path, Path, object]:
+    """(file to corrupt, path to read, reader) for one kind of binary recording."""
+    if kind == "ros2":
+        dst = d / "x"
         shutil.copytree(originals["bag2"], dst)
-        db = next(dst.glob("*.db3"))
-        db.write_bytes(_corrupt(db.read_bytes(), *c))
-        _read_or_project_error(read_bag, dst)
+        return next(dst.glob("*.db3")), dst, read_bag
+    if kind == "ros1":
+        p = d / "x.bag"
+        p.write_bytes(originals["bag1"].read_bytes())
+        return p, p, read_bag
+    p = d / "x.ulg"
+    p.write_bytes(originals["ulog"].read_bytes())
+    return p, p, read_ulog
 
 
+@pytest.mark.parametrize("kind", ["ros1", "ros2", "ulog"])
 @SETTINGS
-@given(corruption)
-def test_corrupted_ulog(originals, c):
+@given(c=corruption)
+def test_corrupted_binary_recording(originals, kind, c):
     with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "x.ulg"
-        p.write_bytes(_corrupt(originals["ulog"].read_bytes(), *c))
-        _read_or_project_error(read_ulog, p)
+        target, path, read = _victim(originals, kind, Path(d))
+        target.write_bytes(_corrupt(target.read_bytes(), *c))
+        _read_or_project_error(read, path)
