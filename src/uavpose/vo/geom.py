@@ -73,22 +73,36 @@ def reprojection_chi2(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, xy: np.n
 
 
 def _pose_step(T: np.ndarray, K: np.ndarray, p_W: np.ndarray, xy: np.ndarray, w: np.ndarray, huber2: float) -> np.ndarray:
+    """One Huber-weighted Gauss-Newton step of ``optimize_pose`` (left perturbation [rho, phi]).
+
+    The 2x6 Jacobian d(pixel)/d[rho, phi] = Jp [I, -[p_C]x] is written out per column, and H, g
+    are summed as plain matrix products: einsum over (n,2,6) was a third of the pose time."""
     p_C = transform(T, p_W)
-    z = np.maximum(p_C[:, 2], 1e-6)
+    x, y = p_C[:, 0], p_C[:, 1]
+    iz = 1.0 / np.maximum(p_C[:, 2], 1e-6)
     fx, fy = K[0, 0], K[1, 1]
-    e = np.column_stack([fx * p_C[:, 0] / z + K[0, 2], fy * p_C[:, 1] / z + K[1, 2]]) - xy
+    u, v = x * iz, y * iz  # normalised coordinates
+    e = np.empty((len(iz), 2))
+    e[:, 0] = fx * u + K[0, 2] - xy[:, 0]
+    e[:, 1] = fy * v + K[1, 2] - xy[:, 1]
     chi2 = np.sum(e * e, axis=1) * w
     rw = np.where(chi2 <= huber2, 1.0, np.sqrt(huber2 / np.maximum(chi2, 1e-300))) * w
-    Jp = np.zeros((len(z), 2, 3))
-    Jp[:, 0, 0] = fx / z
-    Jp[:, 0, 2] = -fx * p_C[:, 0] / z**2
-    Jp[:, 1, 1] = fy / z
-    Jp[:, 1, 2] = -fy * p_C[:, 1] / z**2
-    J = np.empty((len(z), 2, 6))
-    J[:, :, :3] = Jp
-    J[:, :, 3:] = -Jp @ skew_batch(p_C)
-    H = np.einsum("nij,nik,n->jk", J, J, rw)
-    g = np.einsum("nij,ni,n->j", J, e, rw)
+    J = np.zeros((len(iz), 2, 6))
+    J[:, 0, 0] = fx * iz
+    J[:, 0, 2] = -fx * u * iz
+    J[:, 0, 3] = -fx * u * v
+    J[:, 0, 4] = fx * (1.0 + u * u)
+    J[:, 0, 5] = -fx * v
+    J[:, 1, 1] = fy * iz
+    J[:, 1, 2] = -fy * v * iz
+    J[:, 1, 3] = -fy * (1.0 + v * v)
+    J[:, 1, 4] = fy * u * v
+    J[:, 1, 5] = fy * u
+    Jf = J.reshape(-1, 6)
+    rw2 = np.repeat(rw, 2)
+    Jw = Jf * rw2[:, None]
+    H = Jw.T @ Jf
+    g = Jw.T @ e.reshape(-1)
     return -np.linalg.solve(H + 1e-9 * np.eye(6), g)
 
 
