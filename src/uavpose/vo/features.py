@@ -17,9 +17,6 @@ import numpy as np
 from .camera import Camera
 from .config import VoConfig
 
-_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
-
-
 @dataclass
 class Features:
     """Keypoints of one frame. ``uv`` raw pixels, ``xy`` ideal (undistorted) pixels, level 0."""
@@ -35,8 +32,12 @@ class Features:
 
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Bitwise Hamming distance of descriptor rows a (...,32) and b (...,32), broadcast."""
-    return _POPCOUNT[np.bitwise_xor(a, b)].sum(axis=-1, dtype=np.int32)
+    """Bitwise Hamming distance of descriptor rows a (...,32) and b (...,32), broadcast.
+
+    Counted on 4 uint64 words per descriptor (a quarter of the table look-ups of bytes)."""
+    a64 = np.ascontiguousarray(a, dtype=np.uint8).view(np.uint64)
+    b64 = np.ascontiguousarray(b, dtype=np.uint8).view(np.uint64)
+    return np.bitwise_count(np.bitwise_xor(a64, b64)).sum(axis=-1, dtype=np.int32)
 
 
 def _level_budgets(cfg: VoConfig) -> np.ndarray:
@@ -48,13 +49,18 @@ def _level_budgets(cfg: VoConfig) -> np.ndarray:
 
 
 def _spread(pts: np.ndarray, score: np.ndarray, cell: int, budget: int) -> np.ndarray:
-    """Indices of up to ``budget`` points: the best of every grid cell first, then the strongest rest."""
+    """Indices of up to ``budget`` points: the best of every grid cell first, then the strongest rest.
+
+    Ties in score go to the lower index. The best of each cell is its first point in score order,
+    found with one ``minimum.at`` over the cells instead of a second sort."""
     if len(pts) <= budget:
         return np.arange(len(pts))
     order = np.argsort(-score, kind="stable")
-    cid = (pts[order, 1] // cell).astype(np.int64) * 100000 + (pts[order, 0] // cell).astype(np.int64)
-    _, first = np.unique(cid, return_index=True)
-    best = np.sort(first)[:budget]
+    gx = (pts[:, 0] // cell).astype(np.int64)
+    cid = (pts[:, 1] // cell).astype(np.int64) * (int(gx.max()) + 1) + gx
+    rank_first = np.full(int(cid.max()) + 1, len(pts))
+    np.minimum.at(rank_first, cid[order], np.arange(len(pts)))
+    best = np.sort(rank_first[rank_first < len(pts)])[:budget]
     if len(best) < budget:
         rest = np.ones(len(order), bool)
         rest[best] = False
@@ -74,42 +80,62 @@ class OrbExtractor:
         self.orb = cv2.ORB_create(nfeatures=cfg.n_features, scaleFactor=cfg.scale_factor,
                                   nlevels=cfg.n_levels, edgeThreshold=cfg.edge_px, patchSize=31)
 
+    def _level_corners(self, img: np.ndarray, lv: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Grid-spread FAST corners of pyramid level ``lv``: (uv at level 0 (n,2) float32, score (n,))."""
+        cfg = self.cfg
+        level = img
+        if lv > 0:
+            s = self.scales[lv]
+            level = cv2.resize(img, (int(round(img.shape[1] / s)), int(round(img.shape[0] / s))),
+                               interpolation=cv2.INTER_LINEAR)
+        h, w = level.shape
+        if min(h, w) <= 2 * cfg.edge_px + 2:
+            return None
+        found = self.fast.detect(level)
+        if not found:
+            return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+        pts = cv2.KeyPoint_convert(found)
+        score = np.fromiter((k.response for k in found), np.float32, len(found))
+        e = cfg.edge_px
+        ok = (pts[:, 0] >= e) & (pts[:, 1] >= e) & (pts[:, 0] < w - e) & (pts[:, 1] < h - e)
+        pts, score = pts[ok], score[ok]
+        keep = _spread(pts, score, cfg.grid_cell_px, int(self.budgets[lv]))
+        # level pixel centre i lies at (i + 0.5) * s - 0.5 in the full image (cv2.resize)
+        scale_xy = np.array([img.shape[1] / w, img.shape[0] / h])
+        uv = ((pts[keep].astype(np.float64) + 0.5) * scale_xy - 0.5).astype(np.float32)
+        return uv, score[keep]
+
     def extract(self, image: np.ndarray) -> Features:
         cfg = self.cfg
         img = image if image.dtype == np.uint8 else np.clip(image, 0, 255).astype(np.uint8)
-        kps: list[cv2.KeyPoint] = []
-        level = img
+        uv_l, score_l, octave_l = [], [], []
         for lv in range(cfg.n_levels):
-            if lv > 0:
-                s = self.scales[lv]
-                size = (int(round(img.shape[1] / s)), int(round(img.shape[0] / s)))
-                level = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
-            h, w = level.shape
-            if min(h, w) <= 2 * cfg.edge_px + 2:
+            found = self._level_corners(img, lv)
+            if found is None:
                 break
-            found = self.fast.detect(level)
-            if not found:
-                continue
-            pts = cv2.KeyPoint_convert(found)
-            score = np.array([k.response for k in found], dtype=np.float32)
-            e = cfg.edge_px
-            ok = (pts[:, 0] >= e) & (pts[:, 1] >= e) & (pts[:, 0] < w - e) & (pts[:, 1] < h - e)
-            pts, score = pts[ok], score[ok]
-            keep = _spread(pts, score, cfg.grid_cell_px, int(self.budgets[lv]))
-            # level pixel centre i lies at (i + 0.5) * s - 0.5 in the full image (cv2.resize)
-            sx, sy = img.shape[1] / w, img.shape[0] / h
-            for i in keep:
-                kps.append(cv2.KeyPoint((float(pts[i, 0]) + 0.5) * sx - 0.5, (float(pts[i, 1]) + 0.5) * sy - 0.5,
-                                        31.0 * float(self.scales[lv]), 0.0, float(score[i]), lv, len(kps)))
-        if kps:
-            kps_out, desc = self.orb.compute(img, kps)
-        else:
-            kps_out, desc = [], None
+            uv_l.append(found[0])
+            score_l.append(found[1])
+            octave_l.append(np.full(len(found[0]), lv))
+        uv = np.concatenate(uv_l) if uv_l else np.zeros((0, 2), np.float32)
+        if len(uv) == 0:
+            return _no_features()
+        # one cv2.KeyPoint list per level (KeyPoint_convert), in level order: ORB.compute then keeps
+        # the order and, the corners lying inside its border, every keypoint
+        kps = []
+        for lv, part in enumerate(uv_l):
+            if len(part):
+                kps += cv2.KeyPoint_convert(part, size=31.0 * float(self.scales[lv]), response=1.0, octave=lv)
+        kps_out, desc = self.orb.compute(img, kps)
         if desc is None or not kps_out:
-            empty = np.zeros((0, 2))
-            return Features(empty, empty, np.zeros(0, int), np.zeros(0), np.zeros((0, 32), np.uint8))
-        uv = cv2.KeyPoint_convert(kps_out).astype(float)
-        octave = np.array([k.octave for k in kps_out], dtype=int)
-        response = np.array([k.response for k in kps_out], dtype=float)
+            return _no_features()
+        uv_out = cv2.KeyPoint_convert(kps_out)
+        if len(kps_out) != len(uv) or not np.array_equal(uv_out, uv):
+            raise RuntimeError("ORB.compute dropped or reordered keypoints")  # not seen with OpenCV 4.x/5.x
+        uv = uv.astype(float)
         xy = self.camera.undistort_pixels(uv) if self.camera.is_distorted else uv.copy()
-        return Features(uv, xy, octave, response, desc)
+        return Features(uv, xy, np.concatenate(octave_l), np.concatenate(score_l).astype(float), desc)
+
+
+def _no_features() -> Features:
+    empty = np.zeros((0, 2))
+    return Features(empty, empty, np.zeros(0, int), np.zeros(0), np.zeros((0, 32), np.uint8))
