@@ -73,3 +73,26 @@ def test_schur_reaches_the_optimum():
     assert cost_solved <= cost_truth * 1.001
     assert np.abs(T[2:, :3, 3] - T_true[2:, :3, 3]).max() < 0.02  # m, from 3 cm start errors
     assert (chi2[:20] > 5.991).all() and np.median(chi2[20:]) < 2.0
+
+
+def test_schur_blocks_equal_the_dense_normal_equations():
+    """solve_schur's blocks H_pp, H_ll, H_pl, g are J^T W J and J^T W r of the sparse Jacobian."""
+    prob, _, _ = _problem(n_pts=60, outliers=5)
+    rng = np.random.default_rng(2)
+    x = ba.initial_vector(prob) + rng.normal(0, 1e-3, len(ba.initial_vector(prob)))
+    r = ba.residuals(x, prob)
+    w = ba._huber_weights(r, 2.45)
+    nf, n_pts = int((~prob.fixed).sum()), len(prob.p_W)
+    Hpp, Hll, Hpl, gp, gl = ba._normal_blocks(x, prob, r, w, ba._normal_groups(prob, nf))
+    J = ba.jacobian(x, prob).toarray()
+    H = J.T @ (np.repeat(w, 2)[:, None] * J)
+    g = J.T @ (np.repeat(w, 2) * r)
+    nc = 6 * nf
+    tol = 1e-9 * np.abs(H).max()
+    for c in range(nf):
+        assert np.allclose(Hpp[c], H[6 * c:6 * c + 6, 6 * c:6 * c + 6], atol=tol)
+    assert np.allclose(H[:nc, :nc][~np.kron(np.eye(nf, dtype=bool), np.ones((6, 6), bool))], 0)
+    for p in range(n_pts):
+        assert np.allclose(Hll[p], H[nc + 3 * p:nc + 3 * p + 3, nc + 3 * p:nc + 3 * p + 3], atol=tol)
+    assert np.allclose(Hpl, H[:nc, nc:], atol=tol)
+    assert np.allclose(np.r_[gp, gl], g, atol=1e-9 * np.abs(g).max())

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix, csr_matrix, diags
+from scipy.sparse import coo_matrix, csr_matrix
 
 from ..geometry import right_jacobian, so3_exp
 from .geom import skew_batch
@@ -62,7 +62,10 @@ def residuals(x: np.ndarray, prob: BaProblem) -> np.ndarray:
     return (np.column_stack([u, v]) - prob.xy).__mul__(prob.inv_sigma[:, None]).ravel()
 
 
-def jacobian(x: np.ndarray, prob: BaProblem) -> csr_matrix:
+def jacobian_blocks(x: np.ndarray, prob: BaProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The non-zero blocks of the Jacobian of ``residuals``: d r / d point (n_obs,2,3), d r / d
+    [phi, t] of the observation's camera (n_obs,2,6; zero where the camera is fixed) and the
+    camera's position among the free ones (n_obs,; -1 when fixed)."""
     R, t, pts, cam_x = _unpack(prob, x)
     n = len(prob.cam)
     q_C = np.einsum("nij,nj->ni", R[prob.cam], pts[prob.pt])
@@ -77,25 +80,31 @@ def jacobian(x: np.ndarray, prob: BaProblem) -> csr_matrix:
     Jp *= prob.inv_sigma[:, None, None]
     Jl = np.stack([right_jacobian(-c[:3]) for c in cam_x]) if len(cam_x) else np.zeros((0, 3, 3))
     fidx = prob.free_index()[prob.cam]
-    nf = len(cam_x)
-    rows = np.arange(2 * n).reshape(n, 2)
-    r_list, c_list, v_list = [], [], []
-    # points
     Jpt = Jp @ R[prob.cam]
-    r_list.append(np.repeat(rows, 3, axis=1).ravel())
-    c_list.append(np.tile((6 * nf + 3 * prob.pt[:, None] + np.arange(3)[None, :]), (1, 2)).reshape(n, 2, 3).ravel())
-    v_list.append(Jpt.ravel())
-    # free poses
+    Jc = np.zeros((n, 2, 6))
     f = fidx >= 0
     if f.any():
-        Jphi = -Jp[f] @ skew_batch(q_C[f]) @ Jl[fidx[f]]
-        Jt = Jp[f]
-        Jc = np.concatenate([Jphi, Jt], axis=2)  # (nf_obs,2,6)
+        Jc[f, :, :3] = -Jp[f] @ skew_batch(q_C[f]) @ Jl[fidx[f]]
+        Jc[f, :, 3:] = Jp[f]
+    return Jpt, Jc, fidx
+
+
+def jacobian(x: np.ndarray, prob: BaProblem) -> csr_matrix:
+    """The Jacobian of ``residuals`` as a sparse matrix (the blocks of ``jacobian_blocks``)."""
+    Jpt, Jc, fidx = jacobian_blocks(x, prob)
+    n = len(prob.cam)
+    nf = int((~prob.fixed).sum())
+    rows = np.arange(2 * n).reshape(n, 2)
+    r_list = [np.repeat(rows, 3, axis=1).ravel()]
+    c_list = [np.tile((6 * nf + 3 * prob.pt[:, None] + np.arange(3)[None, :]), (1, 2)).reshape(n, 2, 3).ravel()]
+    v_list = [Jpt.ravel()]
+    f = fidx >= 0
+    if f.any():
         r_list.append(np.repeat(rows[f], 6, axis=1).ravel())
         cols = 6 * fidx[f][:, None] + np.arange(6)[None, :]
         c_list.append(np.tile(cols, (1, 2)).reshape(-1, 2, 6).ravel())
-        v_list.append(Jc.ravel())
-    shape = (2 * n, 6 * nf + 3 * len(pts))
+        v_list.append(Jc[f].ravel())
+    shape = (2 * n, 6 * nf + 3 * len(prob.p_W))
     return coo_matrix((np.concatenate(v_list), (np.concatenate(r_list), np.concatenate(c_list))), shape=shape).tocsr()
 
 
@@ -143,44 +152,48 @@ def _robust_cost(r: np.ndarray, huber: float) -> float:
 def solve_schur(prob: BaProblem, huber: float, max_iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The same problem by Levenberg-Marquardt on the normal equations with the points eliminated
     (Schur complement, as g2o does for ORB-SLAM), Huber by IRLS. Much faster than the generic
-    trust-region solver; ``solve`` is its oracle in the tests. Returns like ``solve``."""
+    trust-region solver; ``solve`` is its oracle in the tests. Returns like ``solve``.
 
+    The normal equations are kept as blocks, not as a sparse matrix: H_pp is block diagonal (6x6
+    per free camera, each observation touches one camera), H_ll block diagonal (3x3 per point),
+    H_pl dense (6 n_free x 3 n_points; a window's cameras see most of its points)."""
     x = initial_vector(prob)
-    nc = 6 * int((~prob.fixed).sum())
+    nf = int((~prob.fixed).sum())
+    n_pts = len(prob.p_W)
     r = residuals(x, prob)
     cost = _robust_cost(r, huber)
     lam = 1e-4
+    groups = _normal_groups(prob, nf)
     for _ in range(max_iterations):
-        J = jacobian(x, prob)
-        w = np.repeat(_huber_weights(r, huber), 2)
-        JtW = (J.T @ diags(w)).tocsr()
-        H = (JtW @ J).tocsr()
-        g = JtW @ r
+        Hpp, Hll, Hpl, gp, gl = _normal_blocks(x, prob, r, _huber_weights(r, huber), groups)
+        dpp = Hpp[:, np.arange(6), np.arange(6)].copy()  # (nf,6) diagonal, for the damping
+        dll = Hll[:, np.arange(3), np.arange(3)].copy()  # (n_pts,3)
         improved = False
         for _ in range(6):
-            Hd = H + diags(lam * H.diagonal() + 1e-12)
-            Hpp = Hd[:nc, :nc].toarray()
-            Hpl = Hd[:nc, nc:]
-            n_pts = (H.shape[0] - nc) // 3
+            Hll_d = Hll.copy()
+            Hll_d[:, np.arange(3), np.arange(3)] += lam * dll + 1e-12
             try:
-                inv3 = np.linalg.inv(_block_diag3(Hd[nc:, nc:], n_pts))
+                Hll_inv = np.linalg.inv(Hll_d)
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
-            Hll_inv = _sparse_block3(inv3)
-            gp, gl = g[:nc], g[nc:]
-            if nc:
-                S = Hpp - (Hpl @ Hll_inv @ Hpl.T).toarray()
-                rhs = -(gp - Hpl @ (Hll_inv @ gl))
+            if nf:
+                # Y = H_pl H_ll^-1, S = H_pp - Y H_pl^T
+                Y = np.einsum("ipa,pab->ipb", Hpl.reshape(6 * nf, n_pts, 3), Hll_inv).reshape(6 * nf, -1)
+                S = -(Y @ Hpl.T)
+                for c in range(nf):
+                    S[6 * c:6 * c + 6, 6 * c:6 * c + 6] += Hpp[c] + np.diag(lam * dpp[c] + 1e-12)
+                rhs = -(gp - Y @ gl)
                 try:
                     dp = np.linalg.solve(S, rhs)
                 except np.linalg.LinAlgError:
                     lam *= 10
                     continue
-                dl = Hll_inv @ (-gl - Hpl.T @ dp)
+                b = -gl - Hpl.T @ dp
             else:
                 dp = np.zeros(0)
-                dl = Hll_inv @ (-gl)
+                b = -gl
+            dl = (Hll_inv @ b.reshape(n_pts, 3, 1)).ravel()
             x_new = x + np.concatenate([dp, dl])
             r_new = residuals(x_new, prob)
             cost_new = _robust_cost(r_new, huber)
@@ -201,17 +214,47 @@ def solve_schur(prob: BaProblem, huber: float, max_iterations: int) -> tuple[np.
     return T, pts, np.sum(rr * rr, axis=1)
 
 
-def _block_diag3(Hll: csr_matrix, n: int) -> np.ndarray:
-    """The 3x3 diagonal blocks of a block-diagonal sparse matrix, (n,3,3)."""
-    coo = Hll.tocoo()
-    out = np.zeros((n, 3, 3))
-    same = (coo.row // 3) == (coo.col // 3)
-    out[coo.row[same] // 3, coo.row[same] % 3, coo.col[same] % 3] = coo.data[same]
-    return out
+class _GroupSum:
+    """``sum(vals)[k] = sum of vals[i] with key[i] == k`` for k < n, vals (m, ...) -> (n, ...); the
+    sort is done once per BA since the keys (observation -> point, camera) do not change.
+    (``np.add.at`` was most of the BA time.)"""
+
+    def __init__(self, key: np.ndarray, n: int) -> None:
+        self.order = np.argsort(key, kind="stable")
+        k = key[self.order]
+        self.starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]]) if len(k) else np.zeros(0, int)
+        self.groups = k[self.starts]
+        self.n = n
+
+    def sum(self, vals: np.ndarray) -> np.ndarray:
+        out = np.zeros((self.n,) + vals.shape[1:])
+        if len(self.starts):
+            out[self.groups] = np.add.reduceat(vals[self.order], self.starts, axis=0)
+        return out
 
 
-def _sparse_block3(b: np.ndarray) -> csr_matrix:
-    n = len(b)
-    rows = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
-    cols = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
-    return coo_matrix((b.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n)).tocsr()
+def _normal_groups(prob: BaProblem, nf: int) -> tuple[np.ndarray, _GroupSum, _GroupSum, _GroupSum]:
+    """(free observations, sums by point, by free camera, by (free camera, point)) for ``_normal_blocks``."""
+    n_pts = len(prob.p_W)
+    fidx = prob.free_index()[prob.cam]
+    f = np.flatnonzero(fidx >= 0)
+    return f, _GroupSum(prob.pt, n_pts), _GroupSum(fidx[f], nf), _GroupSum(fidx[f] * n_pts + prob.pt[f], nf * n_pts)
+
+
+def _normal_blocks(x: np.ndarray, prob: BaProblem, r: np.ndarray, w: np.ndarray, groups) -> tuple:
+    """Blocks of J^T W J and J^T W r: H_pp (nf,6,6), H_ll (n_pts,3,3), H_pl (6 nf, 3 n_pts) dense,
+    g_p (6 nf,), g_l (3 n_pts,). ``w`` is the IRLS weight per observation; ``groups`` from
+    ``_normal_groups``."""
+    f, by_pt, by_cam, by_pair = groups
+    nf, n_pts = by_cam.n, by_pt.n
+    Jpt, Jc, _ = jacobian_blocks(x, prob)
+    r2 = r.reshape(-1, 1, 2)
+    WJpt = Jpt * w[:, None, None]
+    Hll = by_pt.sum(WJpt.transpose(0, 2, 1) @ Jpt)
+    gl = by_pt.sum((r2 @ WJpt)[:, 0])
+    WJc = Jc[f] * w[f, None, None]
+    WJcT = WJc.transpose(0, 2, 1)
+    Hpp = by_cam.sum(WJcT @ Jc[f])
+    gp = by_cam.sum((r2[f] @ WJc)[:, 0])
+    Hpl = by_pair.sum(WJcT @ Jpt[f]).reshape(nf, n_pts, 6, 3).transpose(0, 2, 1, 3).reshape(6 * nf, 3 * n_pts)
+    return Hpp, Hll, Hpl, gp.ravel(), gl.ravel()
