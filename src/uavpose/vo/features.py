@@ -2,7 +2,10 @@
 
 Per pyramid level: FAST at a low threshold, then the strongest corners of each grid cell are kept
 first (which is what ORB-SLAM's 20/7 two-threshold FAST and quadtree achieve), up to the level's
-share of ``n_features`` (a geometric series over the levels, as ORB-SLAM). Descriptors are rBRIEF
+share of ``n_features`` (a geometric series over the levels, as ORB-SLAM). Where a level's cells
+are mostly textured, FAST runs first at a higher threshold: when the strong corners alone fill more
+cells than the level's budget, the pick is the one the low threshold gives (see
+``OrbExtractor._level_corners``), at about half the corners to score. Descriptors are rBRIEF
 from cv2.ORB at the keypoint's level. Orientation is not computed (upright ORB): frame-to-frame
 and window matching see small in-plane rotation, and it halves the cost. Hamming helpers too.
 """
@@ -16,6 +19,9 @@ import numpy as np
 
 from .camera import Camera
 from .config import VoConfig
+
+# FAST threshold of the first try on a level [grey]; it only changes speed, never the features
+_FAST_STRONG_THRESHOLD = 20
 
 @dataclass
 class Features:
@@ -77,11 +83,38 @@ class OrbExtractor:
         self.budgets = _level_budgets(cfg)
         self.scales = cfg.scale_factor ** np.arange(cfg.n_levels)
         self.fast = cv2.FastFeatureDetector_create(threshold=cfg.fast_threshold, nonmaxSuppression=True)
+        self.fast_strong = cv2.FastFeatureDetector_create(threshold=max(_FAST_STRONG_THRESHOLD, cfg.fast_threshold),
+                                                          nonmaxSuppression=True)
         self.orb = cv2.ORB_create(nfeatures=cfg.n_features, scaleFactor=cfg.scale_factor,
                                   nlevels=cfg.n_levels, edgeThreshold=cfg.edge_px, patchSize=31)
+        # per level: did the strong corners fill the budget's cells on the last frame (speed only)
+        self._strong_first = np.zeros(cfg.n_levels, bool)
+
+    def _corners(self, level: np.ndarray, fast) -> tuple[np.ndarray, np.ndarray]:
+        """FAST corners inside the border: (pixel (n,2) float32, score (n,) float32), raster order."""
+        found = fast.detect(level)
+        if not found:
+            return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+        pts = cv2.KeyPoint_convert(found)
+        score = np.fromiter((k.response for k in found), np.float32, len(found))
+        e = self.cfg.edge_px
+        h, w = level.shape
+        ok = (pts[:, 0] >= e) & (pts[:, 1] >= e) & (pts[:, 0] < w - e) & (pts[:, 1] < h - e)
+        return pts[ok], score[ok]
+
+    def _n_cells(self, pts: np.ndarray) -> int:
+        c = self.cfg.grid_cell_px
+        return len(np.unique((pts[:, 1] // c).astype(np.int64) * 100000 + (pts[:, 0] // c).astype(np.int64)))
 
     def _level_corners(self, img: np.ndarray, lv: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Grid-spread FAST corners of pyramid level ``lv``: (uv at level 0 (n,2) float32, score (n,))."""
+        """Grid-spread FAST corners of pyramid level ``lv``: (uv at level 0 (n,2) float32, score (n,)).
+
+        The corners at the strong threshold are exactly those of the low threshold with a score at
+        least as high (the FAST score does not depend on the threshold, and non-maximum suppression
+        only compares a corner with stronger ones). So when they fill at least ``budget`` cells, every
+        pick of ``_spread`` (the best corner of the ``budget`` strongest cells) is among them, in the
+        same order: the low-threshold pass is skipped. It is tried on a level when the last frame's
+        strong corners filled enough cells there."""
         cfg = self.cfg
         level = img
         if lv > 0:
@@ -91,15 +124,17 @@ class OrbExtractor:
         h, w = level.shape
         if min(h, w) <= 2 * cfg.edge_px + 2:
             return None
-        found = self.fast.detect(level)
-        if not found:
-            return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
-        pts = cv2.KeyPoint_convert(found)
-        score = np.fromiter((k.response for k in found), np.float32, len(found))
-        e = cfg.edge_px
-        ok = (pts[:, 0] >= e) & (pts[:, 1] >= e) & (pts[:, 0] < w - e) & (pts[:, 1] < h - e)
-        pts, score = pts[ok], score[ok]
-        keep = _spread(pts, score, cfg.grid_cell_px, int(self.budgets[lv]))
+        budget = int(self.budgets[lv])
+        pts = None
+        if self._strong_first[lv]:
+            pts, score = self._corners(level, self.fast_strong)
+            if self._n_cells(pts) < budget:
+                pts = None
+        if pts is None:
+            pts, score = self._corners(level, self.fast)
+            strong = score >= self.fast_strong.getThreshold()
+            self._strong_first[lv] = self._n_cells(pts[strong]) >= budget
+        keep = _spread(pts, score, cfg.grid_cell_px, budget)
         # level pixel centre i lies at (i + 0.5) * s - 0.5 in the full image (cv2.resize)
         scale_xy = np.array([img.shape[1] / w, img.shape[0] / h])
         uv = ((pts[keep].astype(np.float64) + 0.5) * scale_xy - 0.5).astype(np.float32)
