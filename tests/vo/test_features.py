@@ -46,3 +46,15 @@ def test_black_image_gives_no_features():
     cam = Camera.from_model(default_camera())
     f = OrbExtractor(cam, VoConfig()).extract(np.zeros((480, 752), np.uint8))
     assert len(f) == 0
+
+
+def test_strong_threshold_first_gives_the_same_features():
+    cam = default_camera()
+    img = render_frame(camera_path(1)[0], cam, make_world(3, n_boxes=25, box_area_m=14, box_height_m=(0.3, 1.5)),
+                       np.random.default_rng(0))
+    ex = OrbExtractor(Camera.from_model(cam), VoConfig())
+    a = ex.extract(img)  # the low threshold on every level
+    assert ex._strong_first[:2].all()
+    b = ex.extract(img)  # the strong threshold first where it filled the cells
+    for k in ("uv", "xy", "octave", "response", "desc"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
