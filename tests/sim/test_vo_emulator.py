@@ -11,7 +11,7 @@ from uavpose.geometry import pose_inv
 from uavpose.sim.config import noise_free
 from uavpose.sim.scenarios import default_config, simulate
 from uavpose.sim.trajectory import quats_to_rots_wxyz
-from uavpose.sim.vo_emulator import vo_alone_rmse, vo_body_poses_W
+from uavpose.sim.vo_emulator import _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
 
 PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.799, "yaw_deg": 3.384}
 
@@ -78,6 +78,37 @@ class TestErrorModel:
         assert abs(ratio[:25] - 1.0).max() < 0.01  # close to 1 at the start
         assert abs(ratio[-1] - 1.0) > 1e-4
 
+    def test_slow_error_has_its_configured_level_in_every_flight(self):
+        sizes = self.cfg.vo.pos_slow_C_m
+        for seed in (0, 3):
+            d = simulate("paper-outdoor", seed, _only(self.cfg, pos_slow_C_m=sizes))
+            R_VC, p_VC_m = _true_T_VC(d)
+            err_C = np.einsum("nji,nj->ni", R_VC, d.vo.p_VC * 18.265 - p_VC_m)
+            np.testing.assert_allclose(np.sqrt(np.mean(err_C**2, axis=0)), sizes, rtol=1e-6)
+
+    def test_free_draws_option_gives_other_levels(self):
+        vo = dataclasses.replace(self.cfg.vo, per_flight_rms=False)
+        cfg = _only(self.cfg, pos_slow_C_m=vo.pos_slow_C_m, per_flight_rms=False)
+        d = simulate("paper-outdoor", 0, cfg)
+        R_VC, p_VC_m = _true_T_VC(d)
+        err_C = np.einsum("nji,nj->ni", R_VC, d.vo.p_VC * 18.265 - p_VC_m)
+        assert abs(np.sqrt(np.mean(err_C[:, 2] ** 2)) / vo.pos_slow_C_m[2] - 1.0) > 0.01
+
+    def test_slow_error_moves_with_distance_not_time(self):
+        rng = np.random.default_rng(1)
+        t = np.linspace(0.0, 10.0, 251)
+        x = np.where(t < 5.0, 0.0, t - 5.0)  # 5 s hovering, then 5 m along x
+        p = np.column_stack([x, np.zeros_like(t), np.zeros_like(t)])
+        e = _slow_error_over_path(p, np.array([1.0, 1.0, 1.0]), 30.0, rng)
+        hover = t < 5.0
+        np.testing.assert_array_equal(e[hover], 0.0)  # no travel, no drift
+        assert np.abs(e[~hover]).max() > 1e-3
+        # the same path flown twice as fast gives the same error at the same distance
+        t2 = np.linspace(0.0, 10.0, 251)
+        p2 = np.column_stack([np.where(t2 < 5.0, 0.0, np.minimum(2.0 * (t2 - 5.0), 5.0)), 0 * t2, 0 * t2])
+        e2 = _slow_error_over_path(p2, np.array([1.0, 1.0, 1.0]), 30.0, np.random.default_rng(1))
+        np.testing.assert_allclose(e2[-1], e[-1], atol=1e-9)
+
     def test_latency(self, paper0):
         np.testing.assert_allclose(paper0.vo.t_arrival_s, paper0.vo.t_s + self.cfg.vo.latency_s)
 
@@ -85,6 +116,13 @@ class TestErrorModel:
         cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, start="zero"))
         d = simulate("paper-outdoor", 0, cfg)
         assert d.vo.t_s[0] == 0.0 and d.meta["vo_start_s"] == 0.0
+
+
+def test_vo_alone_rmse_of_seed_0_is_close_to_the_papers_orb_slam_row():
+    """The paper's row is one flight: a single simulated flight reproduces it, not only a mean."""
+    r = vo_alone_rmse(simulate("paper-outdoor", 0))
+    for key, paper in PAPER_ORB_SLAM.items():
+        assert r[key] == pytest.approx(paper, rel=0.25), (key, r[key], paper)
 
 
 def test_vo_alone_rmse_matches_the_papers_orb_slam_row_over_10_seeds():

@@ -103,28 +103,35 @@ class VoSimConfig:
     vo_alone_rmse on paper-outdoor (figures below).
 
     Position error: (a) small white noise in C, 3x larger along the optical axis (monocular depth
-    is least certain), ~1 cm; (b) a slow, smooth error in C (second-order Gauss-Markov, tau 20 s,
-    zero at the first frame), again largest along the optical axis; (c) a small isotropic random
-    walk in V; (d) a random walk in log-scale applied to each increment (scale drift, along the
-    direction of travel); (e) white noise along the horizontal direction of travel, full at
-    >= 1.5 m/s and zero while hovering or climbing (a forward-moving camera resolves its forward
-    translation worst: the focus of expansion is in the image; the take-off's vertical motion is
-    across the optical axis). The first pose is exact (V is defined by it; ORB-SLAM outputs the
-    identity there).
+    is least certain), ~1 cm; (b) a slow, smooth error in C (second-order Gauss-Markov in the
+    distance travelled, correlation length 30 m = session 1's 20 s at the flight's 1.5 m/s, zero
+    at the first frame), again largest along the optical axis: a VO drifts as it moves and holds
+    still while hovering (drift is quoted per metre of path, as in KITTI's and TUM's RPE), so the
+    2.6 m take-off carries little of it; (c) a small isotropic random walk in V; (d) a random walk
+    in log-scale applied to each increment (scale drift, along the direction of travel); (e)
+    white noise along the horizontal direction of travel, full at >= 1.5 m/s and zero while
+    hovering or climbing (a forward-moving camera resolves its forward translation worst: the
+    focus of expansion is in the image; the take-off's vertical motion is across the optical
+    axis). The first pose is exact (V is defined by it; ORB-SLAM outputs the identity there).
     Split between fast and slow error, from the paper itself: its fusion removed 27 % of the VO's
     y error variance (1 - (0.995/1.167)^2) and none of x (fused x 0.495 > ORB-SLAM 0.473), so
-    (e) carries about 27 % of the y variance (0.73 m at full speed, ~0.6 m RMS over the flight)
-    and (b) the rest. Not "white ~half": white jitter of the table's size in every direction
+    (e) carries 27 % of the y variance (0.78 m at full speed, 0.61 m RMS over the flight) and
+    (b)+(d) the rest. Not "white ~half": white jitter of the table's size in every direction
     (~1 m, 0.35 m of it vertical through the 20 deg tilt) would swamp the 0.34 m height changes
     of the take-off pairs and bias the paper's own scale estimate low (measured: lambda 6.4
-    instead of 18.3); ORB-SLAM's frame-to-frame jitter is centimetres. Pure random walks would
-    make the RMSE vary +-70 % between seeds; the bounded tau = 20 s error keeps it near +-45 %.
+    instead of 18.3); ORB-SLAM's frame-to-frame jitter is centimetres.
+    Per flight, not per ensemble (``per_flight_rms``): the paper's row is one flight's RMSE, so
+    each simulated flight has the configured level of (b) and (d) and only their shapes are
+    random. Free draws made VO alone vary +-45 % between seeds (seed 0: x +134 %, y +75 %);
+    with the level fixed, 20 seeds span x 0.36-0.58 m and y 0.88-1.49 m. What still varies is
+    how (b) and (d), both along-track, add or cancel. (d) is 0.0006/sqrt(s) (0.7 % after 125 s,
+    the size of ORB-SLAM's scale drift over ~100 m); twice that made y span 0.66-1.70 m.
     x RMSE < y RMSE because the flight runs mostly north (y) with the camera looking forward:
     the optical-axis errors (b, e) and the scale drift (d) are along-track.
     Position error is NOT coupled to attitude error (a real VO's heading drift would bend its
     path; this emulator keeps the two independent so each can be sized from the table).
-    Measured (vo_alone_rmse: true lambda and T_WV, paper-outdoor, 40 seeds): x 0.471 m,
-    y 1.185 m, roll 2.93, pitch 3.86, yaw 3.36 deg; seeds 0-9: x 0.482 m, y 1.073 m.
+    Measured (vo_alone_rmse: true lambda and T_WV, paper-outdoor, seeds 0-19): x 0.475 m,
+    y 1.168 m, roll 2.89, pitch 3.82, yaw 3.39 deg; seeds 0-9: x 0.464 m, y 1.134 m.
     Latency: 40 ms image-to-pose (ORB-SLAM tracking at 25 Hz on a small on-board computer).
     """
 
@@ -134,13 +141,17 @@ class VoSimConfig:
     start: str = "takeoff"  # VO starts at "takeoff" (start of the climb) or "zero" (t = 0)
     pos_white_C_m: tuple[float, float, float] = (0.005, 0.005, 0.015)  # x_C, y_C, z_C (optical) [m]
     pos_drift_V_m_sqrt_s: float = 0.005  # isotropic position random walk in V [m/sqrt(s)]
-    pos_slow_C_m: tuple[float, float, float] = (0.58, 0.20, 0.86)  # slow error in C, stationary std [m]
-    pos_slow_tau_s: float = 20.0  # time constant of the slow error [s]
-    pos_track_white_m: float = 0.73  # white along-track error at >= track_ref_speed [m]
+    pos_slow_C_m: tuple[float, float, float] = (0.44, 0.20, 1.00)  # slow error in C, RMS over a flight [m]
+    pos_slow_length_m: float = 30.0  # correlation length of the slow error, in distance travelled [m]
+    pos_track_white_m: float = 0.78  # white along-track error at >= track_ref_speed [m]
     track_ref_speed_m_s: float = 1.5  # horizontal speed at which the along-track error is full [m/s]
-    log_scale_drift_sqrt_s: float = 0.0012  # random walk of ln(scale) [1/sqrt(s)] (~1.3 % after 125 s)
+    log_scale_drift_sqrt_s: float = 0.0006  # random walk of ln(scale) [1/sqrt(s)] (~0.7 % after 125 s)
     att_white_C_deg: tuple[float, float, float] = (3.55, 3.25, 2.71)  # x_C, y_C, z_C [deg]
     att_drift_C_deg_sqrt_s: tuple[float, float, float] = (0.152, 0.113, 0.124)  # random walk [deg/sqrt(s)]
+    # True: each flight's slow position error has RMS pos_slow_C_m and its ln(scale) walk RMS
+    # log_scale_drift_sqrt_s * sqrt(T/2) over the VO's span T (the walk's expected RMS); only
+    # their shapes are random. False: free draws (the RMSE then varies ~+-45 % between seeds).
+    per_flight_rms: bool = True
 
 
 @dataclass(frozen=True)

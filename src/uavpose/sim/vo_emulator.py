@@ -5,7 +5,8 @@ The VO reports the camera pose in V (the true camera frame at the VO's first fra
 - attitude: ``R_VC' = R_VC Exp(d_drift) Exp(d_white)``, both per camera axis (right perturbation);
 - position: scale drift on each increment, ``p' = Σ exp(ℓ_k) Δp_k``; plus a small isotropic random
   walk in V; plus errors in C (``R_VC e_C``), largest along the optical axis: small white noise
-  and a slow, smooth, bounded error (second-order Gauss-Markov, time constant τ).
+  and a slow, smooth, bounded error (second-order Gauss-Markov in the distance travelled, its
+  level fixed per flight).
 Position and attitude errors are independent (not coupled through the path), on purpose.
 """
 
@@ -36,17 +37,40 @@ def _random_walk(n: int, dt_s: float, density: np.ndarray, rng: np.random.Genera
     return np.cumsum(steps, axis=0)
 
 
-def _smooth_markov(n: int, dt_s: float, sigma: np.ndarray, tau_s: float, rng: np.random.Generator) -> np.ndarray:
-    """Critically damped second-order Gauss-Markov process per column, zero at the first sample:
-    ``x_k = 2r x_{k-1} − r² x_{k-2} + b w_k``, ``r = exp(−Δt/τ)``, stationary std ``sigma``.
-    Smooth (its 0.5 s increments are ~sigma·0.5/τ), bounded, decorrelating over ~τ."""
+def _smooth_markov(n: int, step: float, sigma: np.ndarray, tau: float, rng: np.random.Generator) -> np.ndarray:
+    """Critically damped second-order Gauss-Markov process per column on a uniform grid of ``n``
+    points ``step`` apart, zero at the first: ``x_k = 2r x_{k-1} − r² x_{k-2} + b w_k``,
+    ``r = exp(−step/τ)``, stationary std ``sigma``. Smooth, bounded, decorrelating over ~τ."""
     w = rng.standard_normal((n, len(sigma)))
-    if tau_s <= 0.0 or not np.any(sigma):
+    if tau <= 0.0 or step <= 0.0 or not np.any(sigma):
         return np.zeros_like(w)
-    r = math.exp(-dt_s / tau_s)
+    r = math.exp(-step / tau)
     b = math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
     w[0] = 0.0
     return lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0) * sigma
+
+
+def _slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator) -> np.ndarray:
+    """The slow error at each pose of the path ``p`` (N, 3): a second-order Gauss-Markov process
+    in the distance travelled (correlation length ``length_m``), not in time. A VO drifts as it
+    moves and holds still when the camera does (drift is quoted per metre of path, as KITTI's
+    and TUM's RPE); a process in time would drift while hovering. Drawn on N points evenly
+    spaced along the path (fixed shape: same seed, same bytes), read at each pose's distance."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    n = len(p)
+    step = s[-1] / (n - 1) if n > 1 else 0.0
+    grid = _smooth_markov(n, step, sigma, length_m, rng)
+    if step <= 0.0:
+        return grid
+    s_grid = np.arange(n) * step
+    return np.column_stack([np.interp(s, s_grid, grid[:, j]) for j in range(grid.shape[1])])
+
+
+def _fix_rms(x: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Scale each column of ``x`` so that its RMS over the rows is ``target`` (zero stays zero)."""
+    rms = np.sqrt(np.mean(x * x, axis=0))
+    gain = np.divide(np.asarray(target, dtype=float), rms, out=np.zeros_like(rms), where=rms > 0.0)
+    return x * gain
 
 
 def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> np.ndarray:
@@ -79,7 +103,11 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     att_white = np.radians(cfg.att_white_C_deg) * rng.standard_normal((n, 3))
     log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), rng)[:, 0]
     pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
-    pos_slow_C = _smooth_markov(n, dt, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_tau_s, rng)
+    pos_slow_C = _slow_error_over_path(p_VC, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_length_m, rng)
+    if cfg.per_flight_rms:  # the flight's own error level is the configured one; only its shape is random
+        pos_slow_C = _fix_rms(pos_slow_C, np.asarray(cfg.pos_slow_C_m))
+        span_s = (n - 1) * dt
+        log_scale = _fix_rms(log_scale[:, None], np.array([cfg.log_scale_drift_sqrt_s * math.sqrt(span_s / 2.0)]))[:, 0]
     pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
     track = rng.standard_normal(n)
     # V is the camera frame of the first pose: that pose is exact (ORB-SLAM outputs the identity).
