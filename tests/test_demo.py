@@ -49,12 +49,24 @@ def test_fused_attitude_at_least_as_good_as_the_paper(metrics, ax):
     assert metrics["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known shortfall: fused position ~= VO-alone position minus its white along-track part "
-    "(10 seeds: x 0.52 m, y 1.26 m vs the paper's 0.495, 0.995); see the closing note of the core issue"))
-@pytest.mark.parametrize("ax", ["x", "y"])
-def test_fused_position_at_least_as_good_as_the_paper(seeds10, ax):
-    assert seeds10["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
+# Known shortfalls (closing note of the core issue): fused position ~= VO-alone position minus
+# its white along-track part; what is left is the VO's slow error and the take-off scale error
+# (~0.6 % RMS over 10 seeds, x ~0.5 % of the distance flown). Measured: seed 0 fused x 0.60 m,
+# 10-seed mean x 0.50 m and y 1.07 m against the paper's 0.495 and 0.995; seed 0's VO alone x
+# 0.60 m is 26 % above the paper's 0.473 (true scale and T_WV: 0.475 m; the rest is the scale
+# and the 0.1 deg yaw of T_WV from the alignment, whose tilt is b_a/g).
+SHORTFALL = pytest.mark.xfail(strict=True, reason="known shortfall, see the comment above and the core issue's note")
+POSITION_CASES = [
+    pytest.param("seed0", "x", marks=SHORTFALL),
+    ("seed0", "y"),
+    pytest.param("seeds10", "x", marks=SHORTFALL),
+    pytest.param("seeds10", "y", marks=SHORTFALL),
+]
+
+
+@pytest.mark.parametrize(("run", "ax"), POSITION_CASES)
+def test_fused_position_at_least_as_good_as_the_paper(request, run, ax):
+    assert request.getfixturevalue(run)["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
 
 
 def test_fused_position_no_worse_than_vo_alone(metrics):
@@ -62,9 +74,12 @@ def test_fused_position_no_worse_than_vo_alone(metrics):
         assert metrics["fused"][ax]["rmse"] <= 1.05 * metrics["vo"][ax]["rmse"]
 
 
-@pytest.mark.parametrize("ax", ["x", "y", "roll", "pitch", "yaw"])
-def test_vo_alone_close_to_the_papers_orb_slam_row(seeds10, ax):
-    assert abs(seeds10["vo"][ax]["rmse"] / ORB[ax] - 1.0) <= 0.25
+@pytest.mark.parametrize(("run", "ax"), [
+    pytest.param("seed0", "x", marks=SHORTFALL), ("seed0", "y"), ("seed0", "roll"), ("seed0", "pitch"), ("seed0", "yaw"),
+    ("seeds10", "x"), ("seeds10", "y"), ("seeds10", "roll"), ("seeds10", "pitch"), ("seeds10", "yaw"),
+])
+def test_vo_alone_close_to_the_papers_orb_slam_row(request, run, ax):
+    assert abs(request.getfixturevalue(run)["vo"][ax]["rmse"] / ORB[ax] - 1.0) <= 0.25
 
 
 def test_ins_alone_drifts_by_more_than_100_m(metrics):

@@ -78,6 +78,19 @@ class TestPhases:
         assert abs(est.scale_value - ds.meta["scale_truth"]) < 3.0 * sig
         assert est.fusing_since_s is not None and est.fusing_since_s < ds.meta["phases"]["takeoff"][1] + 5.0
 
+    def test_scale_is_the_take_offs_unless_in_flight_re_estimation_is_asked(self):
+        ds = simulate("paper-outdoor", 1)  # its second climb (18-26 s) is within the sonar's reach
+        runs = {}
+        for flag in (False, True):
+            cfg = Config()
+            cfg = dataclasses.replace(cfg, scale=dataclasses.replace(cfg.scale, reestimate_in_flight=flag))
+            runs[flag] = run_pipeline(ds, cfg).estimator
+        off, on = runs[False], runs[True]
+        at_fusion = [lam for t, lam, _, _ in off.scale.history if t <= off.fusing_since_s + 1e-9][-1]
+        assert off.scale_value == at_fusion  # later pairs are collected and reported, not applied
+        assert off.scale.history[-1][0] > 18.0
+        assert on.scale_value != at_fusion and on.scale_value == on.scale.estimate()[0]
+
     def test_counts_add_up(self, short_run):
         ds, res = short_run
         counts = res.estimator.counts

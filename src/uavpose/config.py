@@ -72,6 +72,10 @@ class ScaleConfig:
     # range readings: the same metric source, with the IMU smoothing the sonar's 1 cm noise.
     height_source: str = "filter"
     end_frames: int = 5  # frames averaged at each end of a pair (1 = the paper's single frames) [-]
+    # False: lambda is the take-off's (the paper). True: later climbs within the sonar's reach
+    # re-estimate it (off by default: the VO's error over a climb in flight, after seconds of
+    # travel, exceeds its error over the take-off; 10 seeds: 1.7 % RMS instead of 0.7 %).
+    reestimate_in_flight: bool = False
 
 
 @dataclass(frozen=True)

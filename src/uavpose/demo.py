@@ -75,7 +75,7 @@ def score_run(ds: Dataset, res: RunResult) -> dict:
         keep = vo["t_s"] >= res.t_s[0]
         out["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth)
     est = res.estimator
-    lam, sig = est.scale.estimate() if est.scale_value is None else (est.scale_value, est.scale.estimate()[1])
+    lam, sig = est.scale.estimate() if est.scale_value is None else (est.scale_value, est.scale_sigma)
     out["scale"] = {"estimate": float(lam), "truth": ds.meta.get("scale_truth"), "sigma": float(sig), "pairs": est.scale.n_used}
     dt = np.diff(res.t_s)
     out["rate_hz"] = float(1.0 / np.mean(dt)) if len(dt) else 0.0

@@ -56,6 +56,8 @@ class Estimator:
     scale: ScaleEstimator | None = None
     anchor: VoAnchor | None = None
     scale_value: float | None = None
+    scale_sigma: float = float("nan")  # standard error of scale_value (NaN when fixed by calibration)
+    scale_log: list[tuple[float, float, float]] = field(default_factory=list)  # (t, lambda, sigma) as applied
     fusing_since_s: float | None = None
     _frames: list[_ScaleFrame] = field(default_factory=list)
     _first: tuple | None = None  # (t, R_WB, p_WB, p_VC, R_VC) of the segment's first frame
@@ -165,9 +167,9 @@ class Estimator:
             dh = float(np.mean([f.h_C for f in end]) - np.mean([f.h_C for f in start]))
             z = float((self.R_WV_estimate() @ dp)[2])
             pair = self.scale.add(start[0].t_s, end[0].t_s, z, dh)
-            if pair.used and self.anchor is not None and self.scale.accepted():
+            if self.cfg.scale.reestimate_in_flight and pair.used and self.anchor is not None and self.scale.accepted():
                 # later vertical motion re-estimates lambda; T_WV moves with it (DESIGN.md 6, 7)
-                self.scale_value = self.scale.estimate()[0]
+                self._apply_scale(t_now)
             del frames[:j]
 
     # ------------------------------------------------------------ VO
@@ -198,7 +200,7 @@ class Estimator:
             if not self.scale.accepted():
                 c.unused += 1
                 return
-            self.scale_value = self.scale.estimate()[0]
+            self._apply_scale(t_s)
             self.anchor = self._anchor_at_first(segment)
             self._frames.clear()
         elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
@@ -214,6 +216,10 @@ class Estimator:
             c.used += 1
         else:
             c.gated += 1
+
+    def _apply_scale(self, t_s: float) -> None:
+        self.scale_value, self.scale_sigma = self.scale.estimate()
+        self.scale_log.append((t_s, self.scale_value, self.scale_sigma))
 
     def _scale_frame(self, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray) -> _ScaleFrame:
         z = float(self.kf.x.p_WB[2] + (R_WB @ self.calib.T_BC[:3, 3])[2])

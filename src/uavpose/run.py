@@ -250,7 +250,7 @@ def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
 
 def scale_summary(res: RunResult) -> dict:
     est = res.estimator
-    lam, sig = est.scale.estimate()
+    lam, sig = est.scale.estimate() if est.scale_value is None else (est.scale_value, est.scale_sigma)
     return {"estimate": est.scale_value if est.scale_value is not None else (lam if np.isfinite(lam) else None),
             "sigma": float(sig) if np.isfinite(sig) else None, "pairs": est.scale.n_used,
             "pairs_total": len(est.scale.pairs), "accepted": est.scale_value is not None,

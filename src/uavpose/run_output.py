@@ -51,27 +51,19 @@ def _stamps(t_s: np.ndarray, t0_ns: int) -> list[str]:
 
 
 def scale_in_use(res: RunResult) -> tuple[np.ndarray, np.ndarray]:
-    """The scale and its sigma the filter used at each output time (NaN before it was accepted).
-
-    Replays the estimator's rule: the first accepted estimate at ``fusing_since_s``, then each
-    later pair's estimate while the fit stays accepted (DESIGN.md 6). Only the current VO
-    segment's history is kept by the estimator."""
+    """The scale and its sigma the filter used at each output time (NaN before it was accepted),
+    from the estimator's log of applied values (the current VO segment's)."""
     est = res.estimator
     lam = np.full(len(res.t_s), np.nan)
     sig = np.full(len(res.t_s), np.nan)
-    if est.fusing_since_s is None:
+    if est.scale_value is None or est.fusing_since_s is None:
         return lam, sig
-    c = est.cfg.scale
-    hist = [h for h in est.scale.history if h[3] >= c.min_pairs and h[1] > 0 and h[2] / h[1] <= c.max_rel_sigma]
-    if not hist:
-        if est.scale_value is not None:
-            lam[res.t_s >= est.fusing_since_s] = est.scale_value
-        return lam, sig
-    times = np.array([max(h[0], est.fusing_since_s) for h in hist])
+    log = est.scale_log or [(est.fusing_since_s, est.scale_value, est.scale_sigma)]
+    times = np.array([t for t, _, _ in log])
     idx = np.searchsorted(times, res.t_s, side="right") - 1
     ok = (idx >= 0) & (res.t_s >= est.fusing_since_s)
-    lam[ok] = np.array([h[1] for h in hist])[idx[ok]]
-    sig[ok] = np.array([h[2] for h in hist])[idx[ok]]
+    lam[ok] = np.array([v for _, v, _ in log])[idx[ok]]
+    sig[ok] = np.array([v for _, _, v in log])[idx[ok]]
     return lam, sig
 
 
