@@ -125,8 +125,9 @@ def optimize_pose(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, xy: np.ndarr
     for r in range(rounds):
         if inl.sum() < 6:
             break
+        p_in, xy_in, w_in = p_W[inl], xy[inl], inv_sigma2[inl]
         for _ in range(iterations):
-            dx = _pose_step(T, K, p_W[inl], xy[inl], inv_sigma2[inl], CHI2_2DOF if r < rounds - 1 else 1e18)
+            dx = _pose_step(T, K, p_in, xy_in, w_in, CHI2_2DOF if r < rounds - 1 else 1e18)
             T = se3_left_update(T, dx)
             if np.abs(dx).max() < 1e-7:
                 break

@@ -62,12 +62,15 @@ def search_by_projection(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, desc:
         valid &= np.abs(feats.octave[idx_c] - pred[:, None]) <= 1
     hd = hamming(desc[pi][:, None, :], feats.desc[idx_c]).astype(float)
     hd[~valid] = np.inf
-    order = np.argsort(hd, axis=1)
-    best = np.take_along_axis(hd, order[:, :1], 1)[:, 0]
-    second = np.take_along_axis(hd, order[:, 1:2], 1)[:, 0] if kk > 1 else np.full(len(pi), np.inf)
+    # the best and second-best distance; where they tie the ratio test fails, so argmin's choice
+    # among equals never matters
+    j = np.argmin(hd, axis=1)
+    rows = np.arange(len(pi))
+    best = hd[rows, j]
+    second = np.partition(hd, 1, axis=1)[:, 1] if kk > 1 else np.full(len(pi), np.inf)
     ok = (best <= max_hamming) & (best < ratio * second)
     q = pi[ok]
-    t = np.take_along_axis(idx, order[:, :1], 1)[:, 0][ok]
+    t = idx[rows, j][ok]
     d = best[ok]
     keep = unique_best(q, t, d)
     return q[keep], t[keep], vis
