@@ -179,7 +179,7 @@ def solve_schur(prob: BaProblem, huber: float, max_iterations: int) -> tuple[np.
                 continue
             if nf:
                 # Y = H_pl H_ll^-1, S = H_pp - Y H_pl^T
-                Y = np.einsum("ipa,pab->ipb", Hpl.reshape(6 * nf, n_pts, 3), Hll_inv).reshape(6 * nf, -1)
+                Y = (Hpl.reshape(6 * nf, n_pts, 3).transpose(1, 0, 2) @ Hll_inv).transpose(1, 0, 2).reshape(6 * nf, -1)
                 S = -(Y @ Hpl.T)
                 for c in range(nf):
                     S[6 * c:6 * c + 6, 6 * c:6 * c + 6] += Hpp[c] + np.diag(lam * dpp[c] + 1e-12)
