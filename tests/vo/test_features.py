@@ -58,3 +58,25 @@ def test_strong_threshold_first_gives_the_same_features():
     b = ex.extract(img)  # the strong threshold first where it filled the cells
     for k in ("uv", "xy", "octave", "response", "desc"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
+def test_keypoints_dropped_or_reordered_by_orb_keep_their_octave_and_score():
+    cam = default_camera()
+    img = render_frame(camera_path(1)[0], cam, make_world(3, n_boxes=0), np.random.default_rng(0))
+    ex = OrbExtractor(Camera.from_model(cam), VoConfig(n_features=300))
+    a = ex.extract(img)
+
+    class Shuffling:
+        def __init__(self, orb):
+            self.orb = orb
+
+        def compute(self, image, kps):
+            out, desc = self.orb.compute(image, kps)
+            keep = np.arange(len(out))[::-1][1:]  # reversed, one dropped
+            return [out[i] for i in keep], desc[keep]
+
+    ex.orb = Shuffling(ex.orb)
+    b = ex.extract(img)
+    keep = np.arange(len(a))[::-1][1:]
+    for k in ("uv", "xy", "octave", "response", "desc"):
+        assert np.array_equal(getattr(a, k)[keep], getattr(b, k)), k

@@ -3,8 +3,8 @@
 Per pyramid level: FAST at a low threshold, then the strongest corners of each grid cell are kept
 first (which is what ORB-SLAM's 20/7 two-threshold FAST and quadtree achieve), up to the level's
 share of ``n_features`` (a geometric series over the levels, as ORB-SLAM). Where a level's cells
-are mostly textured, FAST runs first at a higher threshold: when the strong corners alone fill more
-cells than the level's budget, the pick is the one the low threshold gives (see
+are mostly textured, FAST runs first at a higher threshold: when the strong corners alone fill as
+many cells as the level's budget, the pick is the one the low threshold gives (see
 ``OrbExtractor._level_corners``), at about half the corners to score. Descriptors are rBRIEF
 from cv2.ORB at the keypoint's level. Orientation is not computed (upright ORB): frame-to-frame
 and window matching see small in-plane rotation, and it halves the cost. Hamming helpers too.
@@ -22,6 +22,7 @@ from .config import VoConfig
 
 # FAST threshold of the first try on a level [grey]; it only changes speed, never the features
 _FAST_STRONG_THRESHOLD = 20
+
 
 @dataclass
 class Features:
@@ -163,12 +164,15 @@ class OrbExtractor:
         kps_out, desc = self.orb.compute(img, kps)
         if desc is None or not kps_out:
             return _no_features()
-        uv_out = cv2.KeyPoint_convert(kps_out)
-        if len(kps_out) != len(uv) or not np.array_equal(uv_out, uv):
-            raise RuntimeError("ORB.compute dropped or reordered keypoints")  # not seen with OpenCV 4.x/5.x
+        octave, score = np.concatenate(octave_l), np.concatenate(score_l).astype(float)
+        if len(kps_out) != len(uv) or not np.array_equal(cv2.KeyPoint_convert(kps_out), uv):
+            # ORB.compute dropped or reordered keypoints (not seen with OpenCV 5.1): find each one
+            where = {(int(o), float(x), float(y)): i for i, (o, (x, y)) in enumerate(zip(octave, uv))}
+            idx = np.array([where[(k.octave, k.pt[0], k.pt[1])] for k in kps_out], dtype=int)
+            uv, octave, score = uv[idx], octave[idx], score[idx]
         uv = uv.astype(float)
         xy = self.camera.undistort_pixels(uv) if self.camera.is_distorted else uv.copy()
-        return Features(uv, xy, np.concatenate(octave_l), np.concatenate(score_l).astype(float), desc)
+        return Features(uv, xy, octave, score, desc)
 
 
 def _no_features() -> Features:
