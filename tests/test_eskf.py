@@ -474,3 +474,82 @@ def test_gap_longer_than_max_gap_is_counted() -> None:
     assert kf.imu_gaps == 1 and kf.t_s == 0.060
     kf.predict_batch(np.array([0.065, 0.2, 0.205, 0.3]), np.tile(W0, (4, 1)), np.tile(F0, (4, 1)))
     assert kf.imu_gaps == 3
+
+
+# ---------------------------------------------------------------- augmented states
+
+
+def _augmented(rng: np.random.Generator) -> Eskf:
+    x, p0 = _state(rng), _random_spd(rng)
+    kf = _filter(x, p0, 1.0)
+    J = np.zeros((3, 15))
+    J[:, 3:6] = quat_to_rot(x.q_WB).T  # a clone of the attitude error, rotated
+    kf.augment("rot", "rot", np.eye(3), J, np.zeros((3, 3)), q_psd=1e-6)
+    kf.augment("gm", "vec", np.array([0.3, -0.2, 0.1]), np.zeros((3, 18)), np.eye(3) * 0.04, markov=(np.array([0.5, 0.2, 1.0]), 30.0))
+    return kf
+
+
+def test_augment_clones_with_the_cross_covariance() -> None:
+    rng = np.random.default_rng(SEED)
+    kf = _augmented(rng)
+    R = quat_to_rot(kf.x.q_WB)
+    P = kf.P
+    assert P.shape == (21, 21)
+    np.testing.assert_allclose(P[15:18, 15:18], R.T @ P[3:6, 3:6] @ R, atol=1e-15)
+    np.testing.assert_allclose(P[15:18, :15], R.T @ P[3:6, :15], atol=1e-15)
+    np.testing.assert_allclose(P[18:21, 18:21], 0.04 * np.eye(3), atol=1e-15)
+    np.testing.assert_array_equal(P[18:21, :18], 0.0)
+    with pytest.raises(FilterError, match="state.gm"):
+        kf.augment("gm", "vec", np.zeros(3), np.zeros((3, 21)), np.zeros((3, 3)))
+    snap = kf.P.copy()
+    with pytest.raises(FilterError, match="do not fit"):
+        kf.augment("other", "vec", np.zeros(3), np.zeros((3, 15)), np.zeros((3, 3)))
+    np.testing.assert_array_equal(kf.P, snap)
+
+
+def test_predict_batch_equals_repeated_predict_with_augmented_states() -> None:
+    rng = np.random.default_rng(SEED + 1)
+    a, b = _augmented(rng), None
+    b = _augmented(np.random.default_rng(SEED + 1))
+    t, gyro, acc = _random_imu(rng, 200, 1.0)
+    a.predict_batch(t, gyro, acc)
+    for k in range(len(t)):
+        b.predict(t[k], gyro[k], acc[k])
+    np.testing.assert_allclose(a.x.as_vector(), b.x.as_vector(), rtol=1e-12, atol=1e-13)
+    assert np.abs(a.P - b.P).max() <= 1e-11 * np.abs(b.P).max()
+    np.testing.assert_allclose(a.aug_x["gm"], b.aug_x["gm"], rtol=1e-12)
+
+
+def test_gauss_markov_block_decays_with_distance_and_random_walk_grows_with_time() -> None:
+    rng = np.random.default_rng(SEED + 2)
+    kf = _augmented(rng)
+    P0, gm0 = kf.P.copy(), kf.aug_x["gm"].copy()
+    d = 12.0  # metres travelled, 3 s
+    P = kf._advance_augmented(kf.P.copy(), 3.0, d)
+    a = np.exp(-d / 30.0)
+    sig = np.array([0.5, 0.2, 1.0])
+    np.testing.assert_allclose(np.diag(P)[18:21], a * a * 0.04 + sig**2 * (1 - a * a), rtol=1e-12)
+    np.testing.assert_allclose(P[:15, 18:21], a * P0[:15, 18:21], atol=1e-15)
+    np.testing.assert_allclose(np.diag(P)[15:18], np.diag(P0)[15:18] + 3e-6, rtol=1e-12)
+    np.testing.assert_allclose(kf.aug_x["gm"], a * gm0, rtol=1e-12)
+    P = kf._advance_augmented(P, 1.0, 0.0)  # hovering: the VO error holds
+    np.testing.assert_allclose(kf.aug_x["gm"], a * gm0, rtol=1e-12)
+
+
+def test_update_injects_augmented_states_and_drop_marginalizes() -> None:
+    rng = np.random.default_rng(SEED + 3)
+    kf = _augmented(rng)
+    H = np.zeros((6, 21))
+    H[0:3, 15:18] = np.eye(3)  # observe the rotation block ...
+    H[3:6, 18:21] = np.eye(3)  # ... and the Gauss-Markov block
+    r = np.array([1e-3, -2e-3, 5e-4, 0.01, 0.0, -0.02])
+    gm0 = kf.aug_x["gm"].copy()
+    rec = kf.update(r, H, np.eye(6) * 1e-4, kind="aug")
+    assert rec.accepted
+    dx_rot = so3_log(kf.aug_x["rot"])
+    assert np.linalg.norm(dx_rot) > 0 and np.allclose(kf.aug_x["rot"].T @ kf.aug_x["rot"], np.eye(3))
+    assert not np.allclose(kf.aug_x["gm"], gm0)
+    # a core-only model (15 columns) is padded with zeros
+    kf.update(np.array([0.0]), np.eye(15)[:1], np.eye(1), kind="core")
+    kf.drop_augmented()
+    assert kf.P.shape == (15, 15) and kf.aug == [] and kf.aug_x == {}

@@ -142,6 +142,16 @@ def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- the filter
 
 
+@dataclass(frozen=True)
+class AugBlock:
+    """An augmented error-state block: ``name``, ``kind`` ("vec" or "rot"), first index, size."""
+
+    name: str
+    kind: str
+    start: int
+    size: int
+
+
 @dataclass
 class UpdateCounts:
     accepted: int = 0
@@ -164,6 +174,8 @@ class Eskf:
     counts: dict[str, UpdateCounts] = field(default_factory=dict)
     innovations: list[Innovation] = field(default_factory=list)
     imu_gaps: int = 0
+    aug: list[AugBlock] = field(default_factory=list)  # states appended after the 15 core ones
+    aug_x: dict[str, np.ndarray] = field(default_factory=dict)  # their nominal values (3x3 for "rot")
 
     def __post_init__(self) -> None:
         check_unit_quaternion(self.x.q_WB, "state.q_WB")
@@ -180,6 +192,75 @@ class Eskf:
         self._gqg_diag[Idx.bg] = self.imu.gyroscope_random_walk**2
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
+        self._aug_q = np.zeros(0)  # random-walk PSD per augmented component (per second)
+        self._aug_sigma = np.zeros(0)  # stationary std of distance-domain Gauss-Markov components
+        self._aug_len = np.zeros(0)  # their correlation length [m]; inf: not Gauss-Markov
+        if self.aug:
+            raise FilterError("state.aug: add augmented states with Eskf.augment")
+
+    # ------------------------------------------------------------ augmented states
+
+    @property
+    def n_aug(self) -> int:
+        return self.P.shape[0] - Idx.N
+
+    def aug_slice(self, name: str) -> slice:
+        for b in self.aug:
+            if b.name == name:
+                return slice(b.start, b.start + b.size)
+        raise KeyError(name)
+
+    def augment(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, q_psd: float | np.ndarray = 0.0,
+                markov: tuple[np.ndarray, float] | None = None) -> None:
+        """Append a block ``e = J dx + w`` (``w`` independent, covariance ``P_own``) to the error
+        state: ``P <- [[P, P J^T], [J P, J P J^T + P_own]]``. ``kind`` "vec" (added on injection)
+        or "rot" (a 3x3 rotation, ``R <- R Exp(e)``). It then follows a random walk of PSD ``q_psd``
+        per component (0: a constant), or with ``markov = (sigma, length_m)`` a first-order
+        Gauss-Markov process in the distance the body travels: over a distance s the block decays
+        by ``a = exp(-s / length_m)`` and gains ``sigma^2 (1 - a^2)`` of variance (a VO error that
+        grows as the camera moves and holds while it hovers)."""
+        if any(b.name == name for b in self.aug):
+            raise FilterError(f"state.{name}: already in the state")
+        value = np.array(value, dtype=float)
+        size = 3 if kind == "rot" else value.size
+        J = np.atleast_2d(np.asarray(J, dtype=float))
+        P_own = np.atleast_2d(np.asarray(P_own, dtype=float))
+        n = self.P.shape[0]
+        if J.shape != (size, n) or P_own.shape != (size, size) or not (np.isfinite(J).all() and np.isfinite(P_own).all()):
+            raise FilterError(f"state.{name}: J {J.shape} and P_own {P_own.shape} do not fit a {n}-state filter")
+        PJ = self.P @ J.T
+        P = np.block([[self.P, PJ], [PJ.T, J @ PJ + P_own]])
+        self.P = 0.5 * (P + P.T)
+        self.aug.append(AugBlock(name, kind, n, size))
+        self.aug_x[name] = value
+        self._aug_q = np.concatenate([self._aug_q, np.broadcast_to(np.asarray(q_psd, dtype=float), (size,))])
+        sigma, length = (np.zeros(size), np.inf) if markov is None else (np.broadcast_to(markov[0], (size,)), float(markov[1]))
+        self._aug_sigma = np.concatenate([self._aug_sigma, np.asarray(sigma, dtype=float)])
+        self._aug_len = np.concatenate([self._aug_len, np.full(size, length)])
+
+    def drop_augmented(self) -> None:
+        """Marginalize every augmented state out (a new VO map: DESIGN.md 7)."""
+        self.P = self.P[:Idx.N, :Idx.N].copy()
+        self.aug, self.aug_x, self._aug_q = [], {}, np.zeros(0)
+        self._aug_sigma, self._aug_len = np.zeros(0), np.zeros(0)
+
+    def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float) -> np.ndarray:
+        """The augmented states over ``dt_s`` seconds and ``dist_m`` metres travelled: random
+        walks gain ``q dt``; Gauss-Markov blocks decay (nominal and covariance) and gain
+        ``sigma^2 (1 - a^2)``. ``P``'s core-augmented block has been propagated by the core Phi."""
+        n = Idx.N
+        P[n:, n:] += np.diag(self._aug_q) * dt_s
+        gm = np.isfinite(self._aug_len)
+        if gm.any():
+            a = np.where(gm, np.exp(-dist_m / np.where(gm, self._aug_len, 1.0)), 1.0)
+            P[:, n:] *= a
+            P[n:, :] *= a[:, None]
+            P[n:, n:] += np.diag(np.where(gm, self._aug_sigma**2 * (1.0 - a * a), 0.0))
+            for b in self.aug:
+                ab = a[b.start - n:b.start - n + b.size]
+                if b.kind == "vec" and (ab < 1.0).any():
+                    self.aug_x[b.name] = self.aug_x[b.name] * ab.reshape(self.aug_x[b.name].shape)
+        return P
 
     # ------------------------------------------------------------ prediction
 
@@ -198,7 +279,15 @@ class Eskf:
         ins, prev = ins_step(InsState(x.p_WB, x.q_WB, x.v_WB), self.prev, w0, f0, w1, f1, dt, self._g_W)
         f_mat, g_mat = error_jacobians(x.q_WB, 0.5 * (w0 + w1), 0.5 * (f0 + f1))
         phi, qd = discretize(f_mat, g_mat, noise_psd(self.imu), dt)
-        self.P = covariance_step(self.P, phi, qd)
+        if self.n_aug:
+            P = self.P.copy()
+            P[:Idx.N, :] = phi @ P[:Idx.N, :]
+            P[:, :Idx.N] = P[:, :Idx.N] @ phi.T
+            P[:Idx.N, :Idx.N] += qd
+            P = self._advance_augmented(P, dt, float(np.linalg.norm(ins.p_WB - x.p_WB)))
+            self.P = 0.5 * (P + P.T)
+        else:
+            self.P = covariance_step(self.P, phi, qd)
         self.x = NominalState(ins.p_WB, ins.q_WB, ins.v_WB, x.b_a, x.b_g)
         self.prev = prev
         self.t_s, self.gyro_rad_s, self.acc_m_s2 = float(t_s), gyro, acc
@@ -223,11 +312,22 @@ class Eskf:
         if (dts <= 0).any():
             k = int(np.argmax(dts <= 0))
             raise InputError(f"imu: time step must be positive at t={t_s[k]!r} s")
+        n_core = Idx.N
+        P_ca = self.P[:n_core, n_core:] if self.n_aug else np.zeros((n_core, 1))
         out = eskf_kernel.propagate(
-            self.x.as_vector(), self.P, self.prev.dtheta, self.prev.dv, self.t_s, self.gyro_rad_s, self.acc_m_s2,
-            t_s, gyro, acc, self._g_W, self._gqg_diag,
+            self.x.as_vector(), self.P[:n_core, :n_core], self.prev.dtheta, self.prev.dv, self.t_s, self.gyro_rad_s,
+            self.acc_m_s2, t_s, gyro, acc, self._g_W, self._gqg_diag, np.ascontiguousarray(P_ca),
         )
-        xv, self.P, dth, dv, p_out, q_out, v_out, pd_out = out
+        xv, P_cc, dth, dv, p_out, q_out, v_out, pd_out, P_ca = out
+        if self.n_aug:
+            P = self.P.copy()
+            P[:n_core, :n_core] = P_cc
+            P[:n_core, n_core:] = P_ca
+            P[n_core:, :n_core] = P_ca.T
+            dist = float(np.sum(np.linalg.norm(np.diff(np.vstack([self.x.p_WB, p_out]), axis=0), axis=1)))
+            self.P = self._advance_augmented(P, float(t_s[-1] - self.t_s), dist)
+        else:
+            self.P = P_cc
         self.x = NominalState.from_vector(xv)
         self.prev = Increments(dth, dv)
         self.imu_gaps += int((dts > self._max_gap_s).sum())
@@ -261,7 +361,10 @@ class Eskf:
         H = np.atleast_2d(np.asarray(H, dtype=float))
         R = np.atleast_2d(np.asarray(R, dtype=float))
         m = len(r)
-        if H.shape != (m, 15) or R.shape != (m, m):
+        n = self.P.shape[0]
+        if H.shape == (m, Idx.N) and n > Idx.N:  # a model of the core states only
+            H = np.hstack([H, np.zeros((m, n - Idx.N))])
+        if H.shape != (m, n) or R.shape != (m, m):
             raise FilterError(f"{kind}: shapes r {r.shape}, H {H.shape}, R {R.shape} do not fit")
         for name, a in (("r", r), ("H", H), ("R", R)):
             if not np.isfinite(a).all():
@@ -282,14 +385,24 @@ class Eskf:
             return rec
         K = scipy.linalg.cho_solve(cho, ph.T, check_finite=False).T
         dx = K @ r
-        ikh = np.eye(15) - K @ H
+        ikh = np.eye(n) - K @ H
         P = ikh @ self.P @ ikh.T + K @ R @ K.T
-        J = reset_jacobian(dx[Idx.theta])
+        J = scipy.linalg.block_diag(reset_jacobian(dx[Idx.theta]), np.eye(n - Idx.N))
+        for b in self.aug:
+            if b.kind == "rot":
+                sl = slice(b.start, b.start + 3)
+                J[sl, sl] = np.eye(3) - 0.5 * skew(dx[sl])
         P = J @ P @ J.T
         P = 0.5 * (P + P.T)
         if not np.isfinite(P).all() or (np.diag(P) <= 0).any():
             raise FilterError(f"{kind}: update produced an invalid covariance")
-        self.x = inject(self.x, dx)
+        self.x = inject(self.x, dx[:Idx.N])
+        for b in self.aug:
+            e = dx[b.start:b.start + b.size]
+            if b.kind == "rot":
+                self.aug_x[b.name] = self.aug_x[b.name] @ quat_to_rot(quat_exp(e))
+            else:
+                self.aug_x[b.name] = self.aug_x[b.name] + e.reshape(self.aug_x[b.name].shape)
         self.P = P
         counts.accepted += 1
         rec = Innovation(kind, self.t_s, r, S, nis, True)

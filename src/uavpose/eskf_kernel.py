@@ -97,10 +97,11 @@ def _phi(r, w, f, dt):
 
 
 @njit(cache=True)
-def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, gqg_diag):
-    """Propagate the nominal state ``x`` (16: p, q, v, b_a, b_g) and ``P`` through the samples.
+def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, gqg_diag, P_ca):
+    """Propagate the nominal state ``x`` (16: p, q, v, b_a, b_g) and ``P`` through the samples;
+    ``P_ca`` (15 x a) is the cross-covariance with augmented states that stay put: ``Phi P_ca``.
 
-    Returns the final x, P, increments, and per-sample p, q, v and diag(P).
+    Returns the final x, P, increments, per-sample p, q, v and diag(P), and the final P_ca.
     """
     n = ts.shape[0]
     p = x[0:3].copy()
@@ -109,6 +110,7 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
     ba = x[10:13].copy()
     bg = x[13:16].copy()
     P = P.copy()
+    P_ca = P_ca.copy()
     dth_prev = prev_dth.copy()
     dv_prev = prev_dv.copy()
     t0 = t_last
@@ -141,6 +143,7 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
                 pp[i, j] += 0.5 * s * dt
             pp[i, i] += 0.5 * gqg_diag[i] * dt
         P = 0.5 * (pp + pp.T)
+        P_ca = phi @ P_ca
         q = q_new
         v = v_new
         dth_prev = dth
@@ -159,4 +162,4 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
     xo[7:10] = v
     xo[10:13] = ba
     xo[13:16] = bg
-    return xo, P, dth_prev, dv_prev, p_out, q_out, v_out, pd_out
+    return xo, P, dth_prev, dv_prev, p_out, q_out, v_out, pd_out, P_ca
