@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from uavpose.cli import main
-from uavpose.demo import run_demo
+from uavpose.config import Config
+from uavpose.demo import DemoConfig, run_demo
 from uavpose.eval.table2 import PAPER_TABLE2
 
 FUSED_BOUND = {ax: PAPER_TABLE2["fused"][ax]["rmse"] for ax in ("x", "y", "roll", "pitch", "yaw")}
@@ -49,24 +50,26 @@ def test_fused_attitude_at_least_as_good_as_the_paper(metrics, ax):
     assert metrics["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
 
 
-# Known shortfalls (closing note of the core issue): fused position ~= VO-alone position minus
-# its white along-track part; what is left is the VO's slow error and the take-off scale error
-# (~0.6 % RMS over 10 seeds, x ~0.5 % of the distance flown). Measured: seed 0 fused x 0.60 m,
-# 10-seed mean x 0.50 m and y 1.07 m against the paper's 0.495 and 0.995; seed 0's VO alone x
-# 0.60 m is 26 % above the paper's 0.473 (true scale and T_WV: 0.475 m; the rest is the scale
-# and the 0.1 deg yaw of T_WV from the alignment, whose tilt is b_a/g).
+# Known shortfall (closing note of the core issue): seed 0's VO alone, put in W with the
+# take-off's scale and T_WV, has x 0.60 m, 26 % above the paper's 0.473 (with the true scale and
+# T_WV: 0.475 m). The rest is T_WV's 0.1 deg of yaw from the static alignment, whose tilt error
+# b_a/g (0.09 deg for the 0.015 m/s^2 turn-on bias) enters the magnetometer heading.
 SHORTFALL = pytest.mark.xfail(strict=True, reason="known shortfall, see the comment above and the core issue's note")
-POSITION_CASES = [
-    pytest.param("seed0", "x", marks=SHORTFALL),
-    ("seed0", "y"),
-    pytest.param("seeds10", "x", marks=SHORTFALL),
-    pytest.param("seeds10", "y", marks=SHORTFALL),
-]
 
 
-@pytest.mark.parametrize(("run", "ax"), POSITION_CASES)
-def test_fused_position_at_least_as_good_as_the_paper(request, run, ax):
-    assert request.getfixturevalue(run)["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
+@pytest.mark.parametrize("ax", ["x", "y"])
+def test_fused_position_at_least_as_good_as_the_paper(metrics, ax):
+    assert metrics["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
+
+
+def test_the_demo_models_the_vo_error_and_beats_the_white_model():
+    """The demo's filter (vision.vo_error_model "markov") against the paper's white VO model on
+    the same flights: seeds 0-3, fused horizontal RMSE."""
+    white = DemoConfig(estimator=Config())
+    assert DemoConfig().estimator.vision.vo_error_model == "markov"
+    runs = {name: run_demo(list(range(4)), None, cfg, report=False)["mean"] for name, cfg in (("markov", DemoConfig()), ("white", white))}
+    for ax in ("x", "y"):
+        assert runs["markov"]["fused"][ax]["rmse"] < 0.95 * runs["white"]["fused"][ax]["rmse"]
 
 
 def test_fused_position_no_worse_than_vo_alone(metrics):

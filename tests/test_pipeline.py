@@ -159,3 +159,80 @@ def test_nees_detects_an_overconfident_filter():
     e, P = snapshot_errors(ds, res, ds.meta["phases"]["takeoff"][0] + 2.0)
     _, hi = chi2_bounds(6, len(e))
     assert np.mean(nees(e[:, :6], P[:, :6, :6])) > hi
+
+
+# ---------------------------------------------------------------- the VO error modelled ("markov")
+
+
+def _markov_run(scenario="short-flight", seed=0):
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov"))
+    ds = simulate(scenario, seed)
+    return ds, run_pipeline(ds, cfg)
+
+
+def _perturbed_residual(est, p_VC, R_VC, i, eps):
+    """The markov model's residual with error-state component i moved by eps (core or augmented)."""
+    from uavpose.eskf import Idx, inject
+    from uavpose.geometry import so3_exp
+
+    kf = est.kf
+    x0, aug0 = kf.x, {k: v.copy() for k, v in kf.aug_x.items()}
+    try:
+        e = np.zeros(kf.P.shape[0])
+        e[i] = eps
+        kf.x = inject(x0, e[:Idx.N])
+        for b in kf.aug:
+            d = e[b.start:b.start + b.size]
+            kf.aug_x[b.name] = aug0[b.name] @ so3_exp(d) if b.kind == "rot" else aug0[b.name] + d
+        return est._visual_pose_with_anchor(p_VC, R_VC)[0]
+    finally:
+        kf.x, kf.aug_x = x0, aug0
+
+
+def test_markov_visual_pose_jacobian_matches_numeric_derivative():
+    """At a measurement the state predicts exactly (zero residual), where the analytic H (built at
+    the predicted displacement) is the exact derivative."""
+    from uavpose.geometry import quat_to_rot, so3_exp
+
+    ds, res = _markov_run()
+    est = res.estimator
+    kf = est.kf
+    assert {b.name for b in kf.aug} == {"theta_WV", "p_WC0", "lambda", "vo_slow_C", "vo_drift_C"}
+    kf.aug_x["vo_slow_C"] = np.array([0.3, -0.1, 0.8])  # away from zero, so every term counts
+    kf.aug_x["vo_drift_C"] = np.array([0.01, -0.02, 0.015])
+    R_WB = quat_to_rot(kf.x.q_WB)
+    R_WC = R_WB @ ds.calib.T_BC[:3, :3]
+    p_WC = kf.x.p_WB + R_WB @ ds.calib.T_BC[:3, 3]
+    R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], kf.aug_x["lambda"][0]
+    p_VC = est._first[3] + R_WV.T @ (p_WC + R_WC @ kf.aug_x["vo_slow_C"] - p0) / lam
+    R_VC = R_WV.T @ R_WC @ so3_exp(kf.aug_x["vo_drift_C"])
+    r, H, R = est._visual_pose_with_anchor(p_VC, R_VC)
+    np.testing.assert_allclose(r, 0.0, atol=1e-9)
+    n, eps = kf.P.shape[0], 1e-6
+    Hn = np.column_stack([(_perturbed_residual(est, p_VC, R_VC, i, -eps) - _perturbed_residual(est, p_VC, R_VC, i, eps)) / (2 * eps)
+                          for i in range(n)])
+    np.testing.assert_allclose(H, Hn, atol=1e-6 * max(1.0, np.abs(H).max()))
+    assert np.all(np.linalg.eigvalsh(R) > 0)
+
+
+def test_markov_model_keeps_the_scale_and_counts():
+    ds, res = _markov_run("paper-outdoor", 0)
+    est = res.estimator
+    lam_true = ds.meta["scale_truth"]
+    assert abs(est.scale_value / lam_true - 1.0) < 0.02
+    assert abs(est.scale_value - lam_true) < 3.0 * est.scale_sigma
+    assert len(est.scale_log) > 100 and est.scale_log[0][1] != est.scale_value  # refined by the filter
+    c = est.counts["vo"]
+    assert c.read == c.used + c.gated + c.unused + c.late + c.dropped and c.used > 0.8 * c.read
+    lam0, _ = est.vo_alone_frame()
+    assert lam0 == est.scale_log[0][1]  # VO alone keeps the take-off's values
+
+
+def test_unknown_vo_error_model_is_a_config_error():
+    from uavpose.errors import ConfigError
+
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="colored"))
+    with pytest.raises(ConfigError, match="vision.vo_error_model"):
+        run_pipeline(simulate("short-flight", 0), cfg)

@@ -87,6 +87,26 @@ class VisionConfig:
     range_sigma_m: float = 0.03  # range-height measurement noise [m] (sonar noise + flat-ground error)
     use_range_height: bool = True  # fuse range height over flat ground (DESIGN 3.5, beyond the paper)
     use_mag_heading: bool = False  # fuse magnetometer heading after alignment (beyond the paper)
+    # "white": the VO pose error is white with sigma_p_m / sigma_theta_rad, T_WV and lambda fixed
+    # at the take-off (the paper; DESIGN.md 3.4, 7). "markov": the VO's error is modelled and its
+    # parts are states: T_WV (R_WV and the camera position at V's first frame, cloned there) and
+    # lambda (from the take-off pairs, with their sigma), a slow position error in C (first-order
+    # Gauss-Markov in the distance travelled) and an attitude drift in C (random walk); the white
+    # part is vo_white_* plus an along-track error growing with speed. Sizes: the VO's own error
+    # figures (defaults: the paper-outdoor emulator's, sim/config.py VoSimConfig).
+    vo_error_model: str = "white"
+    vo_slow_sigma_C_m: tuple[float, float, float] = (0.47, 0.35, 1.00)  # slow position error, x_C y_C z_C [m]
+    vo_slow_length_m: float = 30.0  # its correlation length in distance travelled [m]
+    vo_att_drift_C_rad_sqrt_s: tuple[float, float, float] = (0.00265, 0.00197, 0.00216)  # 0.152, 0.113, 0.124 deg/sqrt(s)
+    # White position error in C [m]. Not the emulator's 5-15 mm: the model above is first-order
+    # and the emulator's slow error second-order (and scale drift acts on increments), so a
+    # filter told "millimetres" across the track over-trusts it and lambda walks 2-5 % over the
+    # flight; 0.1 m was chosen on seeds 100-109 (0.05-0.5 m: fused x 0.363-0.370 m, y 0.79-0.93 m).
+    vo_white_p_C_m: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    vo_white_theta_C_rad: tuple[float, float, float] = (0.0620, 0.0567, 0.0473)  # 3.55, 3.25, 2.71 deg
+    vo_track_white_m: float = 0.78  # white along-track error at >= vo_track_ref_speed_m_s [m]
+    vo_track_ref_speed_m_s: float = 1.5  # [m/s]
+    scale_rw_sqrt_s: float = 0.0006  # random walk of ln(lambda) (the VO's scale drift) [1/sqrt(s)]
 
 
 @dataclass(frozen=True)

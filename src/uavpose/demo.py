@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config, dump_yaml
+from .config import Config, VisionConfig, dump_yaml
 from .dataset import Dataset
 from .eval.table2 import AXES, STATS, table2_blocks
 from .eval.trajectory import Trajectory
@@ -33,7 +33,9 @@ class DemoConfig:
 
     scenario: str = "paper-outdoor"
     sim: SimConfig = field(default_factory=lambda: default_config("paper-outdoor"))
-    estimator: Config = field(default_factory=Config)
+    # The simulator's VO error statistics are known, so the demo's filter models them
+    # (vision.vo_error_model "markov", sized from VoSimConfig); real recordings default to "white".
+    estimator: Config = field(default_factory=lambda: Config(vision=VisionConfig(vo_error_model="markov")))
     vo_frontend: bool = False  # True: rendered frames through uavpose.vo replace the VO emulator
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
 
@@ -55,8 +57,12 @@ def frontend_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
     emulator's (the default VisionConfig is sized from the paper's ORB-SLAM row)."""
     est = Config()
     vision = dataclasses.replace(est.vision, sigma_p_m=FRONTEND_SIGMA_P_M, sigma_theta_rad=FRONTEND_SIGMA_THETA_RAD)
-    return DemoConfig(scenario=scenario, sim=default_config(scenario), estimator=dataclasses.replace(est, vision=vision),
-                      vo_frontend=True)
+    # This VO's error over a later climb is centimetres, so the climb at 18-26 s refines the
+    # take-off's lambda (seed 0: fused y 0.60 m with it, 1.17 m with the take-off's alone);
+    # for the emulator's metre-level slow error the same refit is worse (ScaleConfig).
+    scale = dataclasses.replace(est.scale, reestimate_in_flight=True)
+    return DemoConfig(scenario=scenario, sim=default_config(scenario),
+                      estimator=dataclasses.replace(est, vision=vision, scale=scale), vo_frontend=True)
 
 
 def result_trajectory(res: RunResult) -> Trajectory:

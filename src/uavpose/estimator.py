@@ -11,10 +11,10 @@ import numpy as np
 from .align import AlignmentResult
 from .config import Config
 from .dataset import Calibration
-from .errors import InputError
-from .eskf import Eskf, check_unit_quaternion
+from .errors import ConfigError, InputError
+from .eskf import Eskf, Idx, check_unit_quaternion
 from .frames import R_WV_from_frame, VoAnchor
-from .geometry import quat_to_rot
+from .geometry import quat_to_rot, right_jacobian, skew, so3_exp, so3_log
 from .models.mag import mag_heading_model
 from .models.range_height import range_height_model, tilt_cosine
 from .models.visual_pose import visual_pose_model, vo_to_world
@@ -67,6 +67,8 @@ class Estimator:
 
     def __post_init__(self) -> None:
         self.kf: Eskf = self.alignment.filter
+        if self.cfg.vision.vo_error_model not in ("white", "markov"):
+            raise ConfigError(f"vision.vo_error_model: expected 'white' or 'markov', got {self.cfg.vision.vo_error_model!r}")
         self.scale = ScaleEstimator(self.cfg.scale)
         if self.fixed_vo_frame is not None:  # the paper fixes them by calibration (DESIGN.md 7)
             lam, T_WV = self.fixed_vo_frame
@@ -167,7 +169,7 @@ class Estimator:
             dh = float(np.mean([f.h_C for f in end]) - np.mean([f.h_C for f in start]))
             z = float((self.R_WV_estimate() @ dp)[2])
             pair = self.scale.add(start[0].t_s, end[0].t_s, z, dh)
-            if self.cfg.scale.reestimate_in_flight and pair.used and self.anchor is not None and self.scale.accepted():
+            if self.cfg.scale.reestimate_in_flight and not self._anchor_states and pair.used and self.anchor is not None and self.scale.accepted():
                 # later vertical motion re-estimates lambda; T_WV moves with it (DESIGN.md 6, 7)
                 self._apply_scale(t_now)
             del frames[:j]
@@ -195,6 +197,8 @@ class Estimator:
         R_WB = quat_to_rot(x.q_WB)
         if self._first is None:  # the frame that defines V (identity in ORB-SLAM's output)
             self._first = (t_s, R_WB, x.p_WB.copy(), np.asarray(p_VC, float), R_VC)
+            if self._anchor_states:
+                self._clone_anchor(R_WB, R_VC)
         if self.anchor is None:
             self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
             if not self.scale.accepted():
@@ -203,19 +207,111 @@ class Estimator:
             self._apply_scale(t_s)
             self.anchor = self._anchor_at_first(segment)
             self._frames.clear()
+            if self._anchor_states:
+                v = self.cfg.vision
+                self.kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, self.kf.P.shape[0])),
+                                [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
+                n = self.kf.P.shape[0]
+                self.kf.augment("vo_slow_C", "vec", np.zeros(3), np.zeros((3, n)), np.zeros((3, 3)),
+                                markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m))
+                self.kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, n + 3)), np.zeros((3, 3)),
+                                np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
         elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
             self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
             if len(self._frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
                 del self._frames[0]
         if self.fusing_since_s is None:
             self.fusing_since_s = t_s
-        p_WC, R_WC = vo_to_world(np.asarray(p_VC, float), R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
         v = self.cfg.vision
-        rec = self.kf.update(*visual_pose_model(x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad), kind="visual_pose")
+        if self._anchor_states:
+            rec = self.kf.update(*self._visual_pose_with_anchor(np.asarray(p_VC, float), R_VC), kind="visual_pose")
+            lam = self.kf.aug_slice("lambda").start
+            if rec.accepted:
+                self.scale_value = float(self.kf.aug_x["lambda"][0])
+                self.scale_sigma = float(np.sqrt(self.kf.P[lam, lam]))
+                self.scale_log.append((t_s, self.scale_value, self.scale_sigma))
+        else:
+            p_WC, R_WC = vo_to_world(np.asarray(p_VC, float), R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
+            rec = self.kf.update(*visual_pose_model(x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad), kind="visual_pose")
         if rec.accepted:
             c.used += 1
         else:
             c.gated += 1
+
+    @property
+    def _anchor_states(self) -> bool:
+        return self.cfg.vision.vo_error_model == "markov" and self.fixed_vo_frame is None
+
+    def _clone_anchor(self, R_WB: np.ndarray, R_VC: np.ndarray) -> None:
+        """Put ``R_WV`` and the camera position at V's first frame into the filter as clones of
+        the current attitude and position errors: ``dtheta_WV = R_VC R_BC^T dtheta``,
+        ``dp_WC0 = dp - R_WB [p_BC x] dtheta``."""
+        R_BC, p_BC = self.calib.T_BC[:3, :3], self.calib.T_BC[:3, 3]
+        v = self.cfg.vision
+        n = self.kf.P.shape[0]
+        J = np.zeros((3, n))
+        J[:, Idx.theta] = R_VC @ R_BC.T
+        self.kf.augment("theta_WV", "rot", R_WV_from_frame(R_WB, R_BC, R_VC), J, np.zeros((3, 3)))
+        J = np.zeros((3, n + 3))
+        J[:, Idx.p] = np.eye(3)
+        J[:, Idx.theta] = -R_WB @ skew(p_BC)
+        self.kf.augment("p_WC0", "vec", self.kf.x.p_WB + R_WB @ p_BC, J, np.zeros((3, 3)))
+
+    def _visual_pose_with_anchor(self, p_VC: np.ndarray, R_VC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The visual pose with the VO's error modelled (vision.vo_error_model "markov").
+
+        Measured (from the VO): ``p~ = p_WC0 + lambda R_WV (p_VC - p_VC0)``, ``R~ = R_WV R_VC``.
+        Predicted: ``p_WC + R_WC e_C`` and ``R_WC Exp(a_C)`` with the slow position error ``e_C``
+        and the attitude drift ``a_C`` of the VO, both in C. H columns beyond the core block:
+        ``lambda R_WV [d x]`` (R_WV), ``-I`` (p_WC0), ``-R_WV d`` (lambda), ``R_WC`` (e_C) on the
+        position rows; ``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows. White part: in C
+        ``vo_white_*``, plus the along-track error along the horizontal velocity."""
+        kf, v = self.kf, self.cfg.vision
+        R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
+        e_C, a_C = kf.aug_x["vo_slow_C"], kf.aug_x["vo_drift_C"]
+        R_WB = quat_to_rot(kf.x.q_WB)
+        R_BC, p_BC = self.calib.T_BC[:3, :3], self.calib.T_BC[:3, 3]
+        R_WC = R_WB @ R_BC
+        p_WC = kf.x.p_WB + R_WB @ p_BC
+        d = p_VC - self._first[3]
+        p_meas = p0 + lam * R_WV @ d
+        R_meas = R_WV @ R_VC
+        R_pred = R_WC @ so3_exp(a_C)
+        r = np.concatenate([p_meas - (p_WC + R_WC @ e_C), so3_log(R_pred.T @ R_meas)])
+        n = kf.P.shape[0]
+        H = np.zeros((6, n))
+        H[0:3, Idx.p] = np.eye(3)
+        H[0:3, Idx.theta] = -R_WB @ skew(p_BC + R_BC @ e_C)
+        H[3:6, Idx.theta] = so3_exp(a_C).T @ R_BC.T
+        th, pw, sl = kf.aug_slice("theta_WV"), kf.aug_slice("p_WC0"), kf.aug_slice("lambda")
+        # The scale and R_WV columns at the PREDICTED displacement, not the measured one: the
+        # VO's along-track noise lies along d, and a Jacobian built from it correlates with the
+        # residual and walks lambda down (errors in variables; measured: -4 % over the flight).
+        d_hat = R_WV.T @ (p_WC + R_WC @ e_C - p0) / lam
+        H[0:3, th] = lam * R_WV @ skew(d_hat)
+        H[0:3, pw] = -np.eye(3)
+        H[0:3, sl] = -(R_WV @ d_hat)[:, None]
+        H[0:3, kf.aug_slice("vo_slow_C")] = R_WC
+        H[3:6, th] = -R_VC.T
+        H[3:6, kf.aug_slice("vo_drift_C")] = right_jacobian(a_C)
+        R_p = R_WC @ np.diag(np.square(v.vo_white_p_C_m)) @ R_WC.T
+        v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
+        speed = float(np.linalg.norm(v_h))
+        if speed > 1e-6:
+            u = v_h / speed
+            R_p = R_p + (v.vo_track_white_m * min(1.0, speed / v.vo_track_ref_speed_m_s)) ** 2 * np.outer(u, u)
+        R = np.zeros((6, 6))
+        R[0:3, 0:3] = R_p
+        R[3:6, 3:6] = np.diag(np.square(v.vo_white_theta_C_rad))
+        return r, H, R
+
+    def vo_alone_frame(self) -> tuple[float, np.ndarray] | None:
+        """``(lambda, T_WV)`` for VO alone: the take-off's values as first applied when the
+        filter refines them (anchor states), else the ones in use."""
+        if self.anchor is None or self.scale_value is None:
+            return None
+        lam = self.scale_log[0][1] if self._anchor_states and self.scale_log else self.scale_value
+        return lam, self.anchor.T_WV(lam)
 
     def _apply_scale(self, t_s: float) -> None:
         self.scale_value, self.scale_sigma = self.scale.estimate()
@@ -240,6 +336,8 @@ class Estimator:
 
     def R_WV_estimate(self) -> np.ndarray | None:
         """``R_WV`` as the scale pairs use it: from the first frame of the segment."""
+        if self._anchor_states and "theta_WV" in self.kf.aug_x:
+            return self.kf.aug_x["theta_WV"]
         if self.anchor is not None:
             return self.anchor.R_WV
         if self._first is None:
@@ -251,6 +349,8 @@ class Estimator:
         """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
         self.anchor = None
         self._first = None
+        if self._anchor_states:
+            self.kf.drop_augmented()
         self.scale = ScaleEstimator(self.cfg.scale)
         self._frames.clear()
 

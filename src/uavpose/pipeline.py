@@ -16,7 +16,7 @@ from .align import AlignmentResult, StaticWindow, find_static_window, fine_align
 from .config import Config
 from .dataset import Dataset
 from .errors import FilterError
-from .eskf import Eskf
+from .eskf import Eskf, Idx
 from .estimator import Estimator, StreamCounts
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats
 from .models.range_height import tilt_cosine
@@ -119,7 +119,7 @@ def run_pipeline(
         except FilterError:
             est.counts[names[kind]].dropped += 1
         if not snapshots or t_ev - snapshots[-1][0] >= cfg.filter.snapshot_period_s:
-            snapshots.append((t_ev, kf.x.as_vector(), kf.P.copy()))
+            snapshots.append((t_ev, kf.x.as_vector(), kf.P[:Idx.N, :Idx.N].copy()))
     if k < len(imu):
         o = est.push_imu_batch(imu.t_s[k:], imu.gyro_rad_s[k:], imu.acc_m_s2[k:])
         sl = slice(k - k_start, None)
@@ -150,7 +150,7 @@ def _measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
 
 def _ins_alone(kf: Eskf, imu, k_start: int) -> dict[str, np.ndarray]:
     """INS alone from the aligned state, no updates (the paper's INS row)."""
-    twin = Eskf(kf.x, kf.P, kf.t_s, kf.gyro_rad_s, kf.acc_m_s2, imu=kf.imu, gravity_m_s2=kf.gravity_m_s2)
+    twin = Eskf(kf.x, kf.P[:Idx.N, :Idx.N], kf.t_s, kf.gyro_rad_s, kf.acc_m_s2, imu=kf.imu, gravity_m_s2=kf.gravity_m_s2)
     o = twin.predict_batch(imu.t_s[k_start:], imu.gyro_rad_s[k_start:], imu.acc_m_s2[k_start:])
     return {"t_s": imu.t_s[k_start:], "p_WB": o["p"], "q_WB": o["q"]}
 
@@ -160,10 +160,10 @@ def _vo_world(ds: Dataset, est: Estimator) -> dict[str, np.ndarray] | None:
     if ds.vo is None or est.anchor is None:
         return None
     sel = ds.vo.segment == est.anchor.segment
-    T_WV = est.anchor.T_WV(est.scale_value)
+    lam, T_WV = est.vo_alone_frame()
     R_BC, p_BC = ds.calib.T_BC[:3, :3], ds.calib.T_BC[:3, 3]
     R_VC = quats_to_rots(ds.vo.q_VC[sel])
     R_WB = T_WV[:3, :3] @ R_VC @ R_BC.T
-    p_WC = (T_WV[:3, :3] @ (est.scale_value * ds.vo.p_VC[sel]).T).T + T_WV[:3, 3]
+    p_WC = (T_WV[:3, :3] @ (lam * ds.vo.p_VC[sel]).T).T + T_WV[:3, 3]
     p_WB = p_WC - np.einsum("nij,j->ni", R_WB, p_BC)
     return {"t_s": ds.vo.t_s[sel], "p_WB": p_WB, "q_WB": rots_to_quats(R_WB)}
