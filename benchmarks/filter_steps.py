@@ -4,7 +4,8 @@ Measures, within one run so the ratios mean something on a shared machine:
 - the compiled batch prediction (mechanization + 15x15 covariance) in steps/s;
 - the readable reference ``Eskf.predict`` in steps/s;
 - the whole pipeline on the paper-outdoor simulation (alignment, scale, every update) in IMU
-  samples per second of wall time, and its real-time factor.
+  samples per second of wall time, and its real-time factor; with the white VO model (the
+  default) and with the demo's "markov" one (15 augmented states).
 Pinned to one core with ``taskset -c 0`` when available (run: ``python benchmarks/filter_steps.py``).
 """
 
@@ -16,6 +17,7 @@ import time
 import numpy as np
 
 from uavpose.eskf import Eskf, NominalState
+from uavpose.demo import DemoConfig
 from uavpose.pipeline import run_pipeline
 from uavpose.sim.scenarios import simulate
 
@@ -60,6 +62,11 @@ def main() -> None:
     print(f"reference Eskf.predict:     {m / reference:12,.0f} IMU steps/s  (batch is {n / batch / (m / reference):.0f}x)")
     print(f"whole pipeline, paper-outdoor ({len(ds.imu)} IMU samples, {len(ds.vo)} VO, {len(ds.range)} range, {len(ds.mag)} mag):")
     print(f"                            {len(ds.imu) / whole:12,.0f} IMU samples/s, {whole:.2f} s for {dur:.0f} s of data ({dur / whole:.0f}x real time)")
+    markov = DemoConfig().estimator  # the demo's filter: 15 + 15 augmented states
+    run_pipeline(ds, markov)
+    whole_m = best_of(lambda: run_pipeline(ds, markov), 3)
+    print("the same with vision.vo_error_model 'markov' (30 states once fusing, the demo's filter):")
+    print(f"                            {len(ds.imu) / whole_m:12,.0f} IMU samples/s, {whole_m:.2f} s ({dur / whole_m:.0f}x real time)")
 
 
 if __name__ == "__main__":
