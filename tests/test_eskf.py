@@ -553,3 +553,26 @@ def test_update_injects_augmented_states_and_drop_marginalizes() -> None:
     kf.update(np.array([0.0]), np.eye(15)[:1], np.eye(1), kind="core")
     kf.drop_augmented()
     assert kf.P.shape == (15, 15) and kf.aug == [] and kf.aug_x == {}
+
+
+def test_second_order_markov_block_keeps_its_stationary_covariance_and_composes() -> None:
+    from uavpose.eskf import _markov_transition
+
+    sigma, L = np.array([0.5, 0.2, 1.0]), 30.0
+    A, Pinf = _markov_transition(2, sigma, L, 7.0)
+    A2, _ = _markov_transition(2, sigma, L, 3.5)
+    np.testing.assert_allclose(A2 @ A2, A, atol=1e-14)  # 3.5 m twice is 7 m
+    Q = Pinf - A @ Pinf @ A.T
+    np.testing.assert_allclose(A @ Pinf @ A.T + Q, Pinf, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+    # from rest the position part grows smoothly: over a short distance ~ (s/L)^3, not s/L
+    kf = _filter(_state(np.random.default_rng(SEED)), _random_spd(np.random.default_rng(SEED)), 1.0)
+    kf.augment("e", "vec", np.zeros(6), np.zeros((6, 15)), np.zeros((6, 6)), markov=(sigma, L), markov_order=2)
+    P = kf._advance_augmented(kf.P.copy(), 1.0, 0.3)
+    var_e = np.diag(P)[15:18]
+    assert np.all(var_e < 1e-3 * sigma**2 * 0.3 / L)
+    snap = kf.P.copy()
+    with pytest.raises(FilterError, match="order 2"):
+        kf.augment("bad", "vec", np.zeros(5), np.zeros((5, 21)), np.zeros((5, 5)), markov=(sigma, L), markov_order=2)
+    np.testing.assert_array_equal(kf.P, snap)  # refused before anything changed
+    assert [b.name for b in kf.aug] == ["e"]

@@ -199,13 +199,13 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative():
     est = res.estimator
     kf = est.kf
     assert {b.name for b in kf.aug} == {"theta_WV", "p_WC0", "lambda", "vo_slow_C", "vo_drift_C"}
-    kf.aug_x["vo_slow_C"] = np.array([0.3, -0.1, 0.8])  # away from zero, so every term counts
+    kf.aug_x["vo_slow_C"][:3] = np.array([0.3, -0.1, 0.8])  # away from zero, so every term counts
     kf.aug_x["vo_drift_C"] = np.array([0.01, -0.02, 0.015])
     R_WB = quat_to_rot(kf.x.q_WB)
     R_WC = R_WB @ ds.calib.T_BC[:3, :3]
     p_WC = kf.x.p_WB + R_WB @ ds.calib.T_BC[:3, 3]
     R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], kf.aug_x["lambda"][0]
-    p_VC = est._first[3] + R_WV.T @ (p_WC + R_WC @ kf.aug_x["vo_slow_C"] - p0) / lam
+    p_VC = est._first[3] + R_WV.T @ (p_WC + R_WC @ kf.aug_x["vo_slow_C"][:3] - p0) / lam
     R_VC = R_WV.T @ R_WC @ so3_exp(kf.aug_x["vo_drift_C"])
     r, H, R = est._visual_pose_with_anchor(p_VC, R_VC)
     np.testing.assert_allclose(r, 0.0, atol=1e-9)
@@ -236,3 +236,28 @@ def test_unknown_vo_error_model_is_a_config_error():
     cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="colored"))
     with pytest.raises(ConfigError, match="vision.vo_error_model"):
         run_pipeline(simulate("short-flight", 0), cfg)
+
+
+def test_an_isolated_range_echo_is_never_fused_and_counted_gated():
+    ds = simulate("short-flight", 0)
+    est = run_pipeline(ds).estimator
+    kf = est.kf
+    t = kf.t_s
+    c0 = dataclasses.replace(est.counts["range"])
+    x0 = kf.x.as_vector().copy()
+    est._last_raw = None
+    est.push_range(t, 1.0)  # no valid reading before it: not fused
+    est.push_range(t, 2.5)  # 1.5 m from the previous one: not fused
+    assert np.array_equal(kf.x.as_vector(), x0)
+    c = est.counts["range"]
+    assert c.gated == c0.gated + 2 and c.used == c0.used and c.read == c0.read + 2
+    est.push_range(t, 2.51)  # agrees with the one before: this one is fused (or gated by the filter)
+    assert c.used + c.gated == c0.used + c0.gated + 3
+
+
+def test_range_consistency_can_be_turned_off():
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, range_consistency_m=0.0))
+    ds = simulate("short-flight", 0)
+    on, off = run_pipeline(ds).estimator.counts["range"], run_pipeline(ds, cfg).estimator.counts["range"]
+    assert off.gated < on.gated and off.used > on.used

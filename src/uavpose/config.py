@@ -86,22 +86,28 @@ class VisionConfig:
     sigma_theta_rad: float = math.radians(3.0)  # attitude noise of a VO pose [rad]
     range_sigma_m: float = 0.03  # range-height measurement noise [m] (sonar noise + flat-ground error)
     use_range_height: bool = True  # fuse range height over flat ground (DESIGN 3.5, beyond the paper)
+    # A range reading is used only when the one before it was valid and within this of it (plus
+    # the vertical speed times the interval): an isolated short echo (the sonar's spurious
+    # returns, also beyond its reach) is never fused. 0 turns the check off. [m]
+    range_consistency_m: float = 0.15
     use_mag_heading: bool = False  # fuse magnetometer heading after alignment (beyond the paper)
     # "white": the VO pose error is white with sigma_p_m / sigma_theta_rad, T_WV and lambda fixed
     # at the take-off (the paper; DESIGN.md 3.4, 7). "markov": the VO's error is modelled and its
     # parts are states: T_WV (R_WV and the camera position at V's first frame, cloned there) and
-    # lambda (from the take-off pairs, with their sigma), a slow position error in C (first-order
-    # Gauss-Markov in the distance travelled) and an attitude drift in C (random walk); the white
+    # lambda (from the take-off pairs, with their sigma), a slow position error in C (Gauss-Markov
+    # in the distance travelled) and an attitude drift in C (random walk); the white
     # part is vo_white_* plus an along-track error growing with speed. Sizes: the VO's own error
     # figures (defaults: the paper-outdoor emulator's, sim/config.py VoSimConfig).
     vo_error_model: str = "white"
     vo_slow_sigma_C_m: tuple[float, float, float] = (0.47, 0.35, 1.00)  # slow position error, x_C y_C z_C [m]
     vo_slow_length_m: float = 30.0  # its correlation length in distance travelled [m]
+    vo_slow_order: int = 2  # Gauss-Markov order of the slow error: 2 smooth (as a VO's drift), 1 rough [-]
     vo_att_drift_C_rad_sqrt_s: tuple[float, float, float] = (0.00265, 0.00197, 0.00216)  # 0.152, 0.113, 0.124 deg/sqrt(s)
-    # White position error in C [m]. Not the emulator's 5-15 mm: the model above is first-order
-    # and the emulator's slow error second-order (and scale drift acts on increments), so a
-    # filter told "millimetres" across the track over-trusts it and lambda walks 2-5 % over the
-    # flight; 0.1 m was chosen on seeds 100-109 (0.05-0.5 m: fused x 0.363-0.370 m, y 0.79-0.93 m).
+    # White position error in C [m]. Not the emulator's 5-15 mm: this model differs from the
+    # emulator's error in its details (scale drift acting on increments, the slow error's level
+    # fixed per flight), and a filter told "millimetres" across the track over-trusts the VO and
+    # diverges (seeds 0-9: fused x 20 m). 0.1 m was chosen on seeds 100-109 (0.05 / 0.1 / 0.2 m:
+    # fused x 0.33 / 0.33 / 0.34 m, y 0.90 / 0.88 / 0.87 m, pose NEES 14 / 10 / 8.5).
     vo_white_p_C_m: tuple[float, float, float] = (0.1, 0.1, 0.1)
     vo_white_theta_C_rad: tuple[float, float, float] = (0.0620, 0.0567, 0.0473)  # 3.55, 3.25, 2.71 deg
     vo_track_white_m: float = 0.78  # white along-track error at >= vo_track_ref_speed_m_s [m]

@@ -22,7 +22,7 @@ from .io.atomic import atomic_write_text
 from .io.trajectory import Trajectory as IoTrajectory, write_tum
 from .pipeline import RunResult, run_pipeline
 from .run_output import write_innovations, write_scale, write_states
-from .sim.config import SimConfig
+from .sim.config import RangeSimConfig, SimConfig
 from .sim.scenarios import default_config, simulate
 from .vo_loop import FrontendConfig, frontend_dataset, frontend_metrics
 
@@ -33,9 +33,11 @@ class DemoConfig:
 
     scenario: str = "paper-outdoor"
     sim: SimConfig = field(default_factory=lambda: default_config("paper-outdoor"))
-    # The simulator's VO error statistics are known, so the demo's filter models them
-    # (vision.vo_error_model "markov", sized from VoSimConfig); real recordings default to "white".
-    estimator: Config = field(default_factory=lambda: Config(vision=VisionConfig(vo_error_model="markov")))
+    # The simulator's error statistics are known, so the demo's filter models them: the VO's
+    # (vision.vo_error_model "markov", sized from VoSimConfig) and the sonar's 1 cm over the
+    # simulated flat ground (RangeSimConfig). Real recordings default to "white" and 3 cm.
+    estimator: Config = field(default_factory=lambda: Config(vision=VisionConfig(
+        vo_error_model="markov", range_sigma_m=RangeSimConfig().noise_m)))
     vo_frontend: bool = False  # True: rendered frames through uavpose.vo replace the VO emulator
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
 

@@ -142,6 +142,21 @@ def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- the filter
 
 
+def _markov_transition(order: int, sigma: np.ndarray, length_m: float, s_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Transition over ``s_m`` and stationary covariance of a Gauss-Markov block in distance.
+
+    Order 1: ``A = exp(-s/L) I``, ``P_inf = diag(sigma^2)``. Order 2 (critically damped,
+    ``e'' = -2 e'/L - e/L^2 + w``), state ``[e (k), e' (k)]``: per component
+    ``A = exp(-s/L) [[1 + s/L, s], [-s/L^2, 1 - s/L]]``, ``P_inf = diag(sigma^2, sigma^2/L^2)``."""
+    k = sigma.size
+    a = np.exp(-s_m / length_m)
+    if order == 1:
+        return a * np.eye(k), np.diag(sigma**2)
+    b = 1.0 / length_m
+    phi = a * np.array([[1.0 + b * s_m, s_m], [-b * b * s_m, 1.0 - b * s_m]])
+    return np.kron(phi, np.eye(k)), np.kron(np.diag([1.0, b * b]), np.diag(sigma**2))
+
+
 @dataclass(frozen=True)
 class AugBlock:
     """An augmented error-state block: ``name``, ``kind`` ("vec" or "rot"), first index, size."""
@@ -193,8 +208,7 @@ class Eskf:
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
         self._aug_q = np.zeros(0)  # random-walk PSD per augmented component (per second)
-        self._aug_sigma = np.zeros(0)  # stationary std of distance-domain Gauss-Markov components
-        self._aug_len = np.zeros(0)  # their correlation length [m]; inf: not Gauss-Markov
+        self._aug_markov: dict[str, tuple[int, np.ndarray, float]] = {}  # name -> (order, sigma, length_m)
         if self.aug:
             raise FilterError("state.aug: add augmented states with Eskf.augment")
 
@@ -211,14 +225,16 @@ class Eskf:
         raise KeyError(name)
 
     def augment(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, q_psd: float | np.ndarray = 0.0,
-                markov: tuple[np.ndarray, float] | None = None) -> None:
+                markov: tuple[np.ndarray, float] | None = None, markov_order: int = 1) -> None:
         """Append a block ``e = J dx + w`` (``w`` independent, covariance ``P_own``) to the error
         state: ``P <- [[P, P J^T], [J P, J P J^T + P_own]]``. ``kind`` "vec" (added on injection)
         or "rot" (a 3x3 rotation, ``R <- R Exp(e)``). It then follows a random walk of PSD ``q_psd``
         per component (0: a constant), or with ``markov = (sigma, length_m)`` a first-order
         Gauss-Markov process in the distance the body travels: over a distance s the block decays
         by ``a = exp(-s / length_m)`` and gains ``sigma^2 (1 - a^2)`` of variance (a VO error that
-        grows as the camera moves and holds while it hovers)."""
+        grows as the camera moves and holds while it hovers). ``markov_order=2``: the critically
+        damped second-order process (smooth, as a VO's drift), the block ``[e, de/ds]`` of twice
+        the size of ``sigma``."""
         if any(b.name == name for b in self.aug):
             raise FilterError(f"state.{name}: already in the state")
         value = np.array(value, dtype=float)
@@ -228,38 +244,52 @@ class Eskf:
         n = self.P.shape[0]
         if J.shape != (size, n) or P_own.shape != (size, size) or not (np.isfinite(J).all() and np.isfinite(P_own).all()):
             raise FilterError(f"state.{name}: J {J.shape} and P_own {P_own.shape} do not fit a {n}-state filter")
+        gm = None
+        if markov is not None:
+            sigma = np.atleast_1d(np.asarray(markov[0], dtype=float))
+            k = size // markov_order if markov_order in (1, 2) else 0
+            if k == 0 or k * markov_order != size or sigma.size not in (1, k) or not float(markov[1]) > 0.0:
+                raise FilterError(f"state.{name}: a Gauss-Markov block of order {markov_order} needs {markov_order} x {sigma.size} "
+                                  f"values and a positive length, got {size} values")
+            gm = (markov_order, np.broadcast_to(sigma, (k,)).copy(), float(markov[1]))
         PJ = self.P @ J.T
         P = np.block([[self.P, PJ], [PJ.T, J @ PJ + P_own]])
         self.P = 0.5 * (P + P.T)
         self.aug.append(AugBlock(name, kind, n, size))
         self.aug_x[name] = value
         self._aug_q = np.concatenate([self._aug_q, np.broadcast_to(np.asarray(q_psd, dtype=float), (size,))])
-        sigma, length = (np.zeros(size), np.inf) if markov is None else (np.broadcast_to(markov[0], (size,)), float(markov[1]))
-        self._aug_sigma = np.concatenate([self._aug_sigma, np.asarray(sigma, dtype=float)])
-        self._aug_len = np.concatenate([self._aug_len, np.full(size, length)])
+        if markov is not None:
+            self._aug_markov[name] = gm
 
     def drop_augmented(self) -> None:
         """Marginalize every augmented state out (a new VO map: DESIGN.md 7)."""
         self.P = self.P[:Idx.N, :Idx.N].copy()
         self.aug, self.aug_x, self._aug_q = [], {}, np.zeros(0)
-        self._aug_sigma, self._aug_len = np.zeros(0), np.zeros(0)
+        self._aug_markov = {}
 
     def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float) -> np.ndarray:
         """The augmented states over ``dt_s`` seconds and ``dist_m`` metres travelled: random
-        walks gain ``q dt``; Gauss-Markov blocks decay (nominal and covariance) and gain
-        ``sigma^2 (1 - a^2)``. ``P``'s core-augmented block has been propagated by the core Phi."""
+        walks gain ``q dt``; a Gauss-Markov block moves by its transition ``A(s)`` (nominal and
+        covariance) and gains ``P_inf - A P_inf A^T`` (exact for a stationary process; composes
+        over batches). ``P``'s core-augmented block has been propagated by the core Phi."""
         n = Idx.N
         P[n:, n:] += np.diag(self._aug_q) * dt_s
-        gm = np.isfinite(self._aug_len)
-        if gm.any():
-            a = np.where(gm, np.exp(-dist_m / np.where(gm, self._aug_len, 1.0)), 1.0)
-            P[:, n:] *= a
-            P[n:, :] *= a[:, None]
-            P[n:, n:] += np.diag(np.where(gm, self._aug_sigma**2 * (1.0 - a * a), 0.0))
-            for b in self.aug:
-                ab = a[b.start - n:b.start - n + b.size]
-                if b.kind == "vec" and (ab < 1.0).any():
-                    self.aug_x[b.name] = self.aug_x[b.name] * ab.reshape(self.aug_x[b.name].shape)
+        if not self._aug_markov or dist_m <= 0.0:
+            return P
+        A = np.eye(self.n_aug)
+        Q = np.zeros((self.n_aug, self.n_aug))
+        for b in self.aug:
+            if b.name not in self._aug_markov:
+                continue
+            order, sigma, length = self._aug_markov[b.name]
+            Ab, Pinf = _markov_transition(order, sigma, length, dist_m)
+            sl = slice(b.start - n, b.start - n + b.size)
+            A[sl, sl] = Ab
+            Q[sl, sl] = Pinf - Ab @ Pinf @ Ab.T
+            self.aug_x[b.name] = Ab @ self.aug_x[b.name]
+        P[:, n:] = P[:, n:] @ A.T
+        P[n:, :] = A @ P[n:, :]
+        P[n:, n:] += Q
         return P
 
     # ------------------------------------------------------------ prediction

@@ -62,6 +62,7 @@ class Estimator:
     _frames: list[_ScaleFrame] = field(default_factory=list)
     _first: tuple | None = None  # (t, R_WB, p_WB, p_VC, R_VC) of the segment's first frame
     _last_range: tuple[float, float | None] | None = None
+    _last_raw: tuple[float, float] | None = None  # (t, range) of the last valid reading, used or not
     _segment: int | None = None
     fixed_vo_frame: tuple[float, np.ndarray] | None = None  # (lambda, T_WV) known by calibration
 
@@ -109,8 +110,15 @@ class Estimator:
             and self.calib.range_min_m <= range_m <= self.calib.range_max_m
             and tilt_cosine(R_WB, T_BR) >= np.cos(self.cfg.scale.max_tilt_rad)
         )
+        prev, self._last_raw = self._last_raw, ((t_s, float(range_m)) if valid else None)
         if not valid:
             c.unused += 1
+            self._resolve_frames(t_s, None)
+            self._last_range = (t_s, None)
+            return
+        tol = self.cfg.vision.range_consistency_m
+        if tol > 0.0 and not self._consistent(prev, t_s, float(range_m), tol):
+            c.gated += 1
             self._resolve_frames(t_s, None)
             self._last_range = (t_s, None)
             return
@@ -127,6 +135,12 @@ class Estimator:
             h_C = range_m * tilt_cosine(R_WB, T_BR) + float((R_WB @ (self.calib.T_BC[:3, 3] - T_BR[:3, 3]))[2])
         self._resolve_frames(t_s, h_C)
         self._last_range = (t_s, h_C)
+
+    def _consistent(self, prev: tuple[float, float] | None, t_s: float, range_m: float, tol_m: float) -> bool:
+        """The reading agrees with the previous valid one, no more than 0.2 s before it."""
+        if prev is None or t_s - prev[0] > 0.2:
+            return False
+        return abs(range_m - prev[1]) <= tol_m + abs(float(self.kf.x.v_WB[2])) * (t_s - prev[0])
 
     def _resolve_frames(self, t_s: float, h_C: float | None) -> None:
         """Give the queued scale frames their range height, interpolated between two valid readings."""
@@ -212,9 +226,10 @@ class Estimator:
                 self.kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, self.kf.P.shape[0])),
                                 [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
                 n = self.kf.P.shape[0]
-                self.kf.augment("vo_slow_C", "vec", np.zeros(3), np.zeros((3, n)), np.zeros((3, 3)),
-                                markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m))
-                self.kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, n + 3)), np.zeros((3, 3)),
+                k = 3 * v.vo_slow_order
+                self.kf.augment("vo_slow_C", "vec", np.zeros(k), np.zeros((k, n)), np.zeros((k, k)),
+                                markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
+                self.kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, n + k)), np.zeros((3, 3)),
                                 np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
         elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
             self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
@@ -268,7 +283,7 @@ class Estimator:
         ``vo_white_*``, plus the along-track error along the horizontal velocity."""
         kf, v = self.kf, self.cfg.vision
         R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
-        e_C, a_C = kf.aug_x["vo_slow_C"], kf.aug_x["vo_drift_C"]
+        e_C, a_C = kf.aug_x["vo_slow_C"][:3], kf.aug_x["vo_drift_C"]
         R_WB = quat_to_rot(kf.x.q_WB)
         R_BC, p_BC = self.calib.T_BC[:3, :3], self.calib.T_BC[:3, 3]
         R_WC = R_WB @ R_BC
@@ -291,7 +306,8 @@ class Estimator:
         H[0:3, th] = lam * R_WV @ skew(d_hat)
         H[0:3, pw] = -np.eye(3)
         H[0:3, sl] = -(R_WV @ d_hat)[:, None]
-        H[0:3, kf.aug_slice("vo_slow_C")] = R_WC
+        e_sl = kf.aug_slice("vo_slow_C")
+        H[0:3, e_sl.start:e_sl.start + 3] = R_WC  # its derivative (order 2) is not seen
         H[3:6, th] = -R_VC.T
         H[3:6, kf.aug_slice("vo_drift_C")] = right_jacobian(a_C)
         R_p = R_WC @ np.diag(np.square(v.vo_white_p_C_m)) @ R_WC.T
