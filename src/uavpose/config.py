@@ -72,10 +72,13 @@ class ScaleConfig:
     # range readings: the same metric source, with the IMU smoothing the sonar's 1 cm noise.
     height_source: str = "filter"
     end_frames: int = 5  # frames averaged at each end of a pair (1 = the paper's single frames) [-]
-    # False: lambda is the take-off's (the paper). True: later climbs within the sonar's reach
-    # re-estimate it (off by default: the VO's error over a climb in flight, after seconds of
-    # travel, exceeds its error over the take-off; 10 seeds: 1.7 % RMS instead of 0.7 %).
-    reestimate_in_flight: bool = False
+    # True: later climbs within the sonar's reach re-estimate lambda (T_WV moves with it); False:
+    # lambda is the take-off's (the paper). The refit helps a VO whose error over a climb is
+    # centimetres (EuRoC V1_01 with ORB-SLAM2: 4.958 against 4.845 from the take-off alone, truth
+    # 5.0; the uavpose.vo front end on paper-outdoor seed 0: fused y 0.60 m against 1.17 m) and
+    # hurts one with the emulator's metre-level slow error (paper-outdoor, 10 seeds: 1.7 % RMS
+    # against 0.7 %). vision.vo_error_model "markov" refines lambda in the filter instead.
+    reestimate_in_flight: bool = True
 
 
 @dataclass(frozen=True)

@@ -59,12 +59,10 @@ def frontend_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
     emulator's (the default VisionConfig is sized from the paper's ORB-SLAM row)."""
     est = Config()
     vision = dataclasses.replace(est.vision, sigma_p_m=FRONTEND_SIGMA_P_M, sigma_theta_rad=FRONTEND_SIGMA_THETA_RAD)
-    # This VO's error over a later climb is centimetres, so the climb at 18-26 s refines the
-    # take-off's lambda (seed 0: fused y 0.60 m with it, 1.17 m with the take-off's alone);
-    # for the emulator's metre-level slow error the same refit is worse (ScaleConfig).
-    scale = dataclasses.replace(est.scale, reestimate_in_flight=True)
+    # White VO model with in-flight refits of lambda (ScaleConfig.reestimate_in_flight): this VO's
+    # error over the climb at 18-26 s is centimetres.
     return DemoConfig(scenario=scenario, sim=default_config(scenario),
-                      estimator=dataclasses.replace(est, vision=vision, scale=scale), vo_frontend=True)
+                      estimator=dataclasses.replace(est, vision=vision), vo_frontend=True)
 
 
 def result_trajectory(res: RunResult) -> Trajectory:
