@@ -108,7 +108,7 @@ def frontend_vo(ds: Dataset) -> tuple[Dataset, dict]:
 
 def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, dict]:
     """An ASL ``range0`` folder (or its ``data.csv``): stream, sensor.yaml content, read report."""
-    from .io.asl import _read_range  # the ASL reader's range0 parser (data.csv + sensor.yaml)
+    from .io.asl import read_range_folder
 
     p = Path(path)
     folder = p.parent if p.is_file() else p
@@ -117,7 +117,7 @@ def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, 
     if not (folder / "data.csv").is_file():
         raise InputError(f"{folder}: no data.csv (expected an ASL range0 folder)")
     reports: dict = {}
-    raw, sensor = _read_range(folder, reports)
+    raw, sensor = read_range_folder(folder, reports)
     try:
         stream = RangeStream(to_seconds(raw["t_ns"], t0_ns), raw["range_m"])
     except InputError as e:

@@ -248,12 +248,12 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
 
 def vo_from_images(images: ImageStream, camera: CameraModel, config: VoConfig | None = None) -> tuple[VoStream, dict]:
     """The front end over a dataset's own frames (paths or in-memory), on the dataset's clock."""
-    from .vo.run import _frames
+    from .vo.run import image_frames
 
     if images.paths is not None:
         t_ns = np.round((images.t_s - images.t_s[0]) * 1e9).astype(np.int64)
         t_first = float(images.t_s[0])
-        frames = ((t_first + t, img) for t, img in _frames([Path(p) for p in images.paths], t_ns))
+        frames = ((t_first + t, img) for t, img in image_frames([Path(p) for p in images.paths], t_ns))
     else:
         frames = zip(images.t_s.tolist(), images.frames)
     return run_vo(frames, camera, config)

@@ -103,7 +103,7 @@ def read_asl(path: str | Path, images: bool = True, camchain: str | Path | None 
         calib_kw["mag_declination_rad"] = number(mag_yaml, "declination_rad", src, 0.0)
         _mark(mag_yaml, "mag", sim)
     if (mav0 / "range0").is_dir():
-        s.range, d = _read_range(mav0 / "range0", s.reports)
+        s.range, d = read_range_folder(mav0 / "range0", s.reports)
         src = str(mav0 / "range0" / "sensor.yaml")
         if "T_BS" in d:
             calib_kw["T_BR"] = T_imu_B @ matrix4(d["T_BS"], f"{src}: T_BS")
@@ -162,7 +162,9 @@ def _read_mag(folder: Path, reports: dict) -> tuple[dict, dict]:
     return {"t_ns": tab.t_ns, "field_B": field}, d
 
 
-def _read_range(folder: Path, reports: dict) -> tuple[dict, dict]:
+def read_range_folder(folder: Path, reports: dict) -> tuple[dict, dict]:
+    """An ASL range0 folder (data.csv + sensor.yaml): ({t_ns, range_m}, sensor.yaml); its table
+    report goes into ``reports["range0"]``."""
     path = folder / "data.csv"
     tab = finish(read_table(path, 2, nan_ok=(0,)), "range0")
     r = tab.values[:, 0].copy()
@@ -267,4 +269,4 @@ def write_asl(ds: Dataset, path: str | Path, overwrite: bool = False) -> Path:
     return path / "mav0"
 
 
-__all__ = ["read_asl", "write_asl", "mav0_folder"]
+__all__ = ["read_asl", "write_asl", "mav0_folder", "read_range_folder"]

@@ -143,7 +143,8 @@ def _times_for(files: list[Path], folder: Path, times) -> np.ndarray:
     raise InputError(f"{folder}: image names are not timestamps and no times file was given")
 
 
-def _frames(files: list[Path], t_ns: np.ndarray) -> Iterator[tuple[float, np.ndarray]]:
+def image_frames(files: list[Path], t_ns: np.ndarray) -> Iterator[tuple[float, np.ndarray]]:
+    """(t_s from the first image, grey frame) of image files with ns times; one decoded at a time."""
     for t, f in zip(t_ns.tolist(), files):
         img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
         if img is None:
@@ -188,7 +189,7 @@ def run_vo_folder(input_path: str | Path, out_dir: str | Path, camera: CameraMod
     if first is None:
         raise InputError(f"{files[0]}: cannot decode image")
     cam = _resolve_camera(cam0, folder, camera, intrinsics, (first.shape[1], first.shape[0]))
-    stream, summary = run_vo(_frames(files, t_ns), cam, config)
+    stream, summary = run_vo(image_frames(files, t_ns), cam, config)
     summary["segment_of_tracked"] = {str(s): int((stream.segment == s).sum()) for s in np.unique(stream.segment)}
     summary["input"] = str(folder)
     out = Path(out_dir)
