@@ -222,15 +222,7 @@ class Estimator:
             self.anchor = self._anchor_at_first(segment)
             self._frames.clear()
             if self._anchor_states:
-                v = self.cfg.vision
-                self.kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, self.kf.P.shape[0])),
-                                [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
-                n = self.kf.P.shape[0]
-                k = 3 * v.vo_slow_order
-                self.kf.augment("vo_slow_C", "vec", np.zeros(k), np.zeros((k, n)), np.zeros((k, k)),
-                                markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
-                self.kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, n + k)), np.zeros((3, 3)),
-                                np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
+                self._add_scale_and_vo_error_states()
         elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
             self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
             if len(self._frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
@@ -262,7 +254,6 @@ class Estimator:
         the current attitude and position errors: ``dtheta_WV = R_VC R_BC^T dtheta``,
         ``dp_WC0 = dp - R_WB [p_BC x] dtheta``."""
         R_BC, p_BC = self.calib.T_BC[:3, :3], self.calib.T_BC[:3, 3]
-        v = self.cfg.vision
         n = self.kf.P.shape[0]
         J = np.zeros((3, n))
         J[:, Idx.theta] = R_VC @ R_BC.T
@@ -271,6 +262,19 @@ class Estimator:
         J[:, Idx.p] = np.eye(3)
         J[:, Idx.theta] = -R_WB @ skew(p_BC)
         self.kf.augment("p_WC0", "vec", self.kf.x.p_WB + R_WB @ p_BC, J, np.zeros((3, 3)))
+
+    def _add_scale_and_vo_error_states(self) -> None:
+        """Once the take-off's scale is accepted: lambda (its WLS sigma, independent of the rest),
+        the VO's slow position error in C (Gauss-Markov in distance, zero at V's first frame) and
+        its attitude drift in C (random walk, zero there)."""
+        v, kf = self.cfg.vision, self.kf
+        kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, kf.P.shape[0])),
+                   [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
+        k = 3 * v.vo_slow_order
+        kf.augment("vo_slow_C", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+                   markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
+        kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
+                   np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
 
     def _visual_pose_with_anchor(self, p_VC: np.ndarray, R_VC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The visual pose with the VO's error modelled (vision.vo_error_model "markov").
