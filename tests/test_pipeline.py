@@ -78,7 +78,7 @@ class TestPhases:
         assert abs(est.scale_value - ds.meta["scale_truth"]) < 3.0 * sig
         assert est.fusing_since_s is not None and est.fusing_since_s < ds.meta["phases"]["takeoff"][1] + 5.0
 
-    def test_scale_is_the_take_offs_unless_in_flight_re_estimation_is_asked(self):
+    def test_in_flight_refits_of_the_scale_can_be_turned_off(self):
         ds = simulate("paper-outdoor", 1)  # its second climb (18-26 s) is within the sonar's reach
         runs = {}
         for flag in (False, True):

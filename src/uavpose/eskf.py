@@ -189,8 +189,8 @@ class Eskf:
     counts: dict[str, UpdateCounts] = field(default_factory=dict)
     innovations: list[Innovation] = field(default_factory=list)
     imu_gaps: int = 0
-    aug: list[AugBlock] = field(default_factory=list)  # states appended after the 15 core ones
-    aug_x: dict[str, np.ndarray] = field(default_factory=dict)  # their nominal values (3x3 for "rot")
+    aug: list[AugBlock] = field(default_factory=list, init=False)  # states after the 15 core ones (Eskf.augment)
+    aug_x: dict[str, np.ndarray] = field(default_factory=dict, init=False)  # their nominal values (3x3 for "rot")
 
     def __post_init__(self) -> None:
         check_unit_quaternion(self.x.q_WB, "state.q_WB")
@@ -209,8 +209,6 @@ class Eskf:
         self._gate_cache: dict[int, float] = {}
         self._aug_q = np.zeros(0)  # random-walk PSD per augmented component (per second)
         self._aug_markov: dict[str, tuple[int, np.ndarray, float]] = {}  # name -> (order, sigma, length_m)
-        if self.aug:
-            raise FilterError("state.aug: add augmented states with Eskf.augment")
 
     # ------------------------------------------------------------ augmented states
 
@@ -258,7 +256,7 @@ class Eskf:
         self.aug.append(AugBlock(name, kind, n, size))
         self.aug_x[name] = value
         self._aug_q = np.concatenate([self._aug_q, np.broadcast_to(np.asarray(q_psd, dtype=float), (size,))])
-        if markov is not None:
+        if gm is not None:
             self._aug_markov[name] = gm
 
     def drop_augmented(self) -> None:

@@ -232,8 +232,8 @@ class Estimator:
         v = self.cfg.vision
         if self._anchor_states:
             rec = self.kf.update(*self._visual_pose_with_anchor(np.asarray(p_VC, float), R_VC), kind="visual_pose")
-            lam = self.kf.aug_slice("lambda").start
             if rec.accepted:
+                lam = self.kf.aug_slice("lambda").start
                 self.scale_value = float(self.kf.aug_x["lambda"][0])
                 self.scale_sigma = float(np.sqrt(self.kf.P[lam, lam]))
                 self.scale_log.append((t_s, self.scale_value, self.scale_sigma))
