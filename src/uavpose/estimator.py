@@ -222,7 +222,7 @@ class Estimator:
             self.anchor = self._anchor_at_first(segment)
             self._frames.clear()
             if self._anchor_states:
-                self._add_scale_and_vo_error_states()
+                self._add_scale_state()
         elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
             self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
             if len(self._frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
@@ -262,19 +262,26 @@ class Estimator:
         J[:, Idx.p] = np.eye(3)
         J[:, Idx.theta] = -R_WB @ skew(p_BC)
         self.kf.augment("p_WC0", "vec", self.kf.x.p_WB + R_WB @ p_BC, J, np.zeros((3, 3)))
+        self._add_vo_error_states()
 
-    def _add_scale_and_vo_error_states(self) -> None:
-        """Once the take-off's scale is accepted: lambda (its WLS sigma, independent of the rest),
-        the VO's slow position error in C (Gauss-Markov in distance, zero at V's first frame) and
-        its attitude drift in C (random walk, zero there)."""
+    def _add_vo_error_states(self) -> None:
+        """The VO's slow position error in C (Gauss-Markov in distance) and its attitude drift in
+        C (random walk), both zero at V's first frame, where they start, not at the scale's
+        acceptance: by then the emulator's drift has grown for the whole climb (0.26 deg per axis
+        after its 4.5 s), and states added then with zero covariance pulled that into the yaw and
+        the gyro's z bias (b_gz error 40 -> 100 deg/h within 1 s of fusing, seeds 0-9)."""
         v, kf = self.cfg.vision, self.kf
-        kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, kf.P.shape[0])),
-                   [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
         k = 3 * v.vo_slow_order
         kf.augment("vo_slow_C", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
                    markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
         kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
                    np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
+
+    def _add_scale_state(self) -> None:
+        """Once the take-off's scale is accepted: lambda, with its WLS sigma, independent of the rest."""
+        v, kf = self.cfg.vision, self.kf
+        kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, kf.P.shape[0])),
+                   [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
 
     def _visual_pose_with_anchor(self, p_VC: np.ndarray, R_VC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The visual pose with the VO's error modelled (vision.vo_error_model "markov").
