@@ -102,20 +102,29 @@ class VisionConfig:
     # part is vo_white_* plus an along-track error growing with speed. Sizes: the VO's own error
     # figures (defaults: the paper-outdoor emulator's, sim/config.py VoSimConfig).
     vo_error_model: str = "white"
-    vo_slow_sigma_C_m: tuple[float, float, float] = (0.47, 0.35, 1.00)  # slow position error, x_C y_C z_C [m]
+    # Slow position error, a second-order Gauss-Markov process in the distance travelled, sized
+    # per camera axis. vo_slow_frame "camera": a process in C that turns with the camera (the
+    # paper-outdoor emulator's default); "map": built up in V along the camera's axes of the
+    # moment, kept in the map when the camera turns (sim VoSimConfig.slow_error_frame "map",
+    # whose stationary sizes are (0.52, 0.24, 1.19) m).
+    vo_slow_frame: str = "camera"
+    vo_slow_sigma_C_m: tuple[float, float, float] = (0.47, 0.35, 1.00)  # x_C y_C z_C [m]
     vo_slow_length_m: float = 30.0  # its correlation length in distance travelled [m]
     vo_slow_order: int = 2  # Gauss-Markov order of the slow error: 2 smooth (as a VO's drift), 1 rough [-]
     vo_att_drift_C_rad_sqrt_s: tuple[float, float, float] = (0.00265, 0.00197, 0.00216)  # 0.152, 0.113, 0.124 deg/sqrt(s)
-    # White position error in C [m]. Not the emulator's 5-15 mm: this model differs from the
-    # emulator's error in its details (scale drift acting on increments, the slow error's level
-    # fixed per flight), and a filter told "millimetres" across the track over-trusts the VO and
-    # diverges (seeds 0-9: fused x 20 m). 0.1 m was chosen on seeds 100-109 (0.05 / 0.1 / 0.2 m:
-    # fused x 0.33 / 0.33 / 0.34 m, y 0.90 / 0.88 / 0.87 m, pose NEES 14 / 10 / 8.5).
+    # White position error in C [m]. Not the camera emulator's 5-15 mm: the filter's model of that
+    # emulator's slow error, which turns with the camera, is linearized around a heading it does
+    # not know to millimetres, and told "millimetres" it over-trusts the VO and diverges. 0.1 m
+    # was chosen on seeds 100-109 (0.05 / 0.1 / 0.2 m: fused x 0.33 / 0.33 / 0.34 m, y 0.90 /
+    # 0.88 / 0.87 m). With vo_slow_frame "map" the emulator's own 5 / 5 / 15 mm are right.
     vo_white_p_C_m: tuple[float, float, float] = (0.1, 0.1, 0.1)
     vo_white_theta_C_rad: tuple[float, float, float] = (0.0620, 0.0567, 0.0473)  # 3.55, 3.25, 2.71 deg
     vo_track_white_m: float = 0.78  # white along-track error at >= vo_track_ref_speed_m_s [m]
     vo_track_ref_speed_m_s: float = 1.5  # [m/s]
-    scale_rw_sqrt_s: float = 0.0006  # random walk of ln(lambda) (the VO's scale drift) [1/sqrt(s)]
+    # The VO's scale drift: a random walk of the relative scale of each increment (so the error
+    # it builds up is the sum of the increments' errors, as a VO's; not one lambda of the whole path).
+    scale_rw_sqrt_s: float = 0.0006  # [1/sqrt(s)]
+    vo_pos_drift_m_sqrt_s: float = 0.005  # isotropic random walk of the VO position [m/sqrt(s)]
 
 
 @dataclass(frozen=True)

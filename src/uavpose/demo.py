@@ -16,7 +16,7 @@ from .dataset import Dataset
 from .eval.table2 import AXES, STATS, table2_blocks
 from .eval.trajectory import Trajectory
 from .eskf import NominalState
-from .eval.consistency import nees, nees_summary, nis_summary, state_error_vector
+from .eval.consistency import anees_over_runs, chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
 from .eval.report import write_report
 from .io.atomic import atomic_write_text
 from .io.trajectory import Trajectory as IoTrajectory, write_tum
@@ -65,6 +65,18 @@ def frontend_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
                       estimator=dataclasses.replace(est, vision=vision), vo_frontend=True)
 
 
+def map_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
+    """The demo with the VO's slow error built up in the map (sim ``slow_error_frame`` "map")
+    and the filter told so (``vo_slow_frame`` "map", the emulator's sizes, its 5-15 mm white
+    error): the matched model of the consistency check (issue 4)."""
+    sim = default_config(scenario)
+    sim = dataclasses.replace(sim, vo=dataclasses.replace(sim.vo, slow_error_frame="map"))
+    est = DemoConfig().estimator
+    vision = dataclasses.replace(est.vision, vo_slow_frame="map", vo_slow_sigma_C_m=sim.vo.pos_slow_map_C_m,
+                                 vo_white_p_C_m=sim.vo.pos_white_C_m)
+    return DemoConfig(scenario=scenario, sim=sim, estimator=dataclasses.replace(est, vision=vision))
+
+
 def result_trajectory(res: RunResult) -> Trajectory:
     return Trajectory(res.t_s, res.p_WB, res.q_WB)
 
@@ -96,7 +108,7 @@ def consistency(ds: Dataset, res: RunResult) -> dict:
     """Pose and full-state NEES at the ~1 Hz snapshots once fusing, and NIS per update type."""
     tr = ds.truth
     t_from = res.estimator.fusing_since_s
-    errs, covs = [], []
+    errs, covs, times = [], [], []
     for t, x, P in res.snapshots:
         i = int(np.searchsorted(tr.t_s, t))
         if t_from is None or t < t_from or i >= len(tr.t_s) or abs(tr.t_s[i] - t) > 1e-6:
@@ -106,11 +118,46 @@ def consistency(ds: Dataset, res: RunResult) -> dict:
         truth = {k: getattr(tr, k)[i:i + 1] for k in ("p_WB", "q_WB", "v_WB", "b_a", "b_g")}
         errs.append(state_error_vector(est, truth)[0])
         covs.append(P)
+        times.append(float(t))
     out: dict = {"nis": nis_summary([r for r in res.estimator.kf.innovations if t_from is not None and r.t_s >= t_from])}
     if errs:
         e, P = np.array(errs), np.array(covs)
-        out["pose_nees"] = nees_summary(nees(e[:, :6], P[:, :6, :6]), 6)
-        out["state_nees"] = nees_summary(nees(e, P), 15)
+        for key, v, dof in (("pose_nees", nees(e[:, :6], P[:, :6, :6]), 6), ("state_nees", nees(e, P), 15)):
+            out[key] = nees_summary(v, dof) | {"t_s": times, "values": v.tolist()}
+    return out
+
+
+def consistency_over_seeds(per_seed: list[dict], prob: float = 0.95) -> dict:
+    """Filter consistency averaged over the seeds: NEES by Bar-Shalom's N-run check (at each
+    snapshot time the seeds' average against chi-square(dof N)/N; the fraction of times inside),
+    NIS pooled per update type (a consistent filter's innovations are white, so pooling is right
+    for them). Snapshots are matched by time to 1 ms."""
+    out: dict = {}
+    for key, dof in (("pose_nees", 6), ("state_nees", 15)):
+        series = [m[key] for m in per_seed if key in m]
+        if len(series) != len(per_seed):
+            continue
+        grid = sorted({round(t, 3) for s in series for t in s["t_s"]})
+        col = {t: j for j, t in enumerate(grid)}
+        v = np.full((len(series), len(grid)), np.nan)
+        for i, s in enumerate(series):
+            for t, x in zip(s["t_s"], s["values"]):
+                v[i, col[round(t, 3)]] = x
+        r = anees_over_runs(v, dof, prob)
+        out[key] = {k: r[k] for k in ("dof", "runs", "times", "bounds_full", "fraction_inside", "mean")}
+    nis: dict = {}
+    for m in per_seed:
+        for kind, row in m["nis"].items():
+            if "mean_nis" in row:
+                acc = nis.setdefault(kind, {"dof": row["dof"], "accepted": 0, "gated": 0, "sum": 0.0})
+                acc["accepted"] += row["accepted"]
+                acc["gated"] += row["gated"]
+                acc["sum"] += row["mean_nis"] * row["accepted"]
+    for kind, acc in nis.items():
+        mean = acc.pop("sum") / acc["accepted"]
+        lo, hi = chi2_bounds(acc["dof"], acc["accepted"], prob)
+        acc |= {"mean_nis": mean, "bounds": [lo, hi], "mean_inside": bool(lo <= mean <= hi)}
+    out["nis"] = nis
     return out
 
 
@@ -142,6 +189,8 @@ def mean_metrics(per_seed: list[dict]) -> dict:
         "sigma": float(np.mean([m["scale"]["sigma"] for m in per_seed])),
     }
     mean["rate_hz"] = float(np.mean([m["rate_hz"] for m in per_seed]))
+    if all("consistency" in m for m in per_seed):
+        mean["consistency"] = consistency_over_seeds([m["consistency"] for m in per_seed])
     if all("vo_frontend" in m for m in per_seed):
         mean["vo_frontend"] = {k: float(np.mean([m["vo_frontend"][k] for m in per_seed]))
                                for k in ("ate_sim3_m", "path_m", "ate_percent", "fps")

@@ -209,6 +209,8 @@ class Eskf:
         self._gate_cache: dict[int, float] = {}
         self._aug_q = np.zeros(0)  # random-walk PSD per augmented component (per second)
         self._aug_markov: dict[str, tuple[int, np.ndarray, float]] = {}  # name -> (order, sigma, length_m)
+        self._aug_path: dict[str, float] = {}  # name -> PSD of l for the path-scale blocks [psi (3), l]
+        self._aug_frame: dict[str, np.ndarray] = {}  # name -> 3x3 frame of a Gauss-Markov block's noise
 
     # ------------------------------------------------------------ augmented states
 
@@ -223,7 +225,7 @@ class Eskf:
         raise KeyError(name)
 
     def augment(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, q_psd: float | np.ndarray = 0.0,
-                markov: tuple[np.ndarray, float] | None = None, markov_order: int = 1) -> None:
+                markov: tuple[np.ndarray, float] | None = None, markov_order: int = 1, path_scale: bool = False) -> None:
         """Append a block ``e = J dx + w`` (``w`` independent, covariance ``P_own``) to the error
         state: ``P <- [[P, P J^T], [J P, J P J^T + P_own]]``. ``kind`` "vec" (added on injection)
         or "rot" (a 3x3 rotation, ``R <- R Exp(e)``). It then follows a random walk of PSD ``q_psd``
@@ -232,7 +234,11 @@ class Eskf:
         by ``a = exp(-s / length_m)`` and gains ``sigma^2 (1 - a^2)`` of variance (a VO error that
         grows as the camera moves and holds while it hovers). ``markov_order=2``: the critically
         damped second-order process (smooth, as a VO's drift), the block ``[e, de/ds]`` of twice
-        the size of ``sigma``."""
+        the size of ``sigma``. ``path_scale=True``: a block ``[psi (3), l]`` where ``l`` is a relative
+        error of every step of the path (a VO's scale drift: a random walk of PSD ``q_psd``) and
+        ``psi`` the displacement error it has built up, ``psi <- psi + l dp`` over each step ``dp``
+        of the body in W (``p' = sum (1 + l_k) dp_k``: the scale of each increment, not of the
+        whole path)."""
         if any(b.name == name for b in self.aug):
             raise FilterError(f"state.{name}: already in the state")
         value = np.array(value, dtype=float)
@@ -250,40 +256,69 @@ class Eskf:
                 raise FilterError(f"state.{name}: a Gauss-Markov block of order {markov_order} needs {markov_order} x {sigma.size} "
                                   f"values and a positive length, got {size} values")
             gm = (markov_order, np.broadcast_to(sigma, (k,)).copy(), float(markov[1]))
+        if path_scale and (size != 4 or kind != "vec" or markov is not None or np.size(q_psd) != 1):
+            raise FilterError(f"state.{name}: a path-scale block is a vector [psi (3), l] with one PSD, got {size} values")
         PJ = self.P @ J.T
         P = np.block([[self.P, PJ], [PJ.T, J @ PJ + P_own]])
         self.P = 0.5 * (P + P.T)
         self.aug.append(AugBlock(name, kind, n, size))
         self.aug_x[name] = value
-        self._aug_q = np.concatenate([self._aug_q, np.broadcast_to(np.asarray(q_psd, dtype=float), (size,))])
+        q = np.broadcast_to(np.asarray(q_psd, dtype=float), (size,)).copy()
+        if path_scale:
+            q[:] = 0.0  # its noise is added in _advance_augmented, after the transition
+            self._aug_path[name] = float(np.asarray(q_psd, dtype=float).ravel()[0])
+        self._aug_q = np.concatenate([self._aug_q, q])
         if gm is not None:
             self._aug_markov[name] = gm
+
+    def set_markov_frame(self, name: str, M: np.ndarray) -> None:
+        """The Gauss-Markov block ``name`` (3 components per order) is driven along the axes of
+        the rotation ``M`` from now on: ``sigma`` is per axis of M, the state in the block's own
+        frame (a VO's error made along the camera's axes, kept in the map's). Its transition
+        commutes with M, so only the noise turns."""
+        if name not in self._aug_markov or self._aug_markov[name][1].size != 3:
+            raise FilterError(f"state.{name}: not a Gauss-Markov block of 3 components")
+        self._aug_frame[name] = np.asarray(M, dtype=float)
 
     def drop_augmented(self) -> None:
         """Marginalize every augmented state out (a new VO map: DESIGN.md 7)."""
         self.P = self.P[:Idx.N, :Idx.N].copy()
         self.aug, self.aug_x, self._aug_q = [], {}, np.zeros(0)
-        self._aug_markov = {}
+        self._aug_markov, self._aug_path, self._aug_frame = {}, {}, {}
 
-    def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float) -> np.ndarray:
-        """The augmented states over ``dt_s`` seconds and ``dist_m`` metres travelled: random
-        walks gain ``q dt``; a Gauss-Markov block moves by its transition ``A(s)`` (nominal and
-        covariance) and gains ``P_inf - A P_inf A^T`` (exact for a stationary process; composes
-        over batches). ``P``'s core-augmented block has been propagated by the core Phi."""
+    def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float, disp_W: np.ndarray | None = None) -> np.ndarray:
+        """The augmented states over ``dt_s`` seconds, ``dist_m`` metres travelled and the body's
+        displacement ``disp_W``: random walks gain ``q dt``; a Gauss-Markov block moves by its
+        transition ``A(s)`` (nominal and covariance) and gains ``P_inf - A P_inf A^T`` (exact for a
+        stationary process; composes over batches); a path-scale block moves by
+        ``psi <- psi + l dp`` and gains the integrated walk's ``q [[dp dp^T dt/3, dp dt/2], [., dt]]``.
+        ``P``'s core-augmented block has been propagated by the core Phi."""
         n = Idx.N
         P[n:, n:] += np.diag(self._aug_q) * dt_s
-        if not self._aug_markov or dist_m <= 0.0:
+        markov = self._aug_markov if dist_m > 0.0 else {}
+        if not markov and not self._aug_path:
             return P
         A = np.eye(self.n_aug)
         Q = np.zeros((self.n_aug, self.n_aug))
         for b in self.aug:
-            if b.name not in self._aug_markov:
-                continue
-            order, sigma, length = self._aug_markov[b.name]
-            Ab, Pinf = _markov_transition(order, sigma, length, dist_m)
             sl = slice(b.start - n, b.start - n + b.size)
+            if b.name in markov:
+                order, sigma, length = markov[b.name]
+                Ab, Pinf = _markov_transition(order, sigma, length, dist_m)
+                Qb = Pinf - Ab @ Pinf @ Ab.T
+                if b.name in self._aug_frame:  # noise along the axes of a frame M: Q <- K Q K^T
+                    K = np.kron(np.eye(order), self._aug_frame[b.name])
+                    Qb = K @ Qb @ K.T
+                Q[sl, sl] = Qb
+            elif b.name in self._aug_path:
+                d = np.zeros(3) if disp_W is None else np.asarray(disp_W, dtype=float)
+                q = self._aug_path[b.name] * dt_s
+                Ab = np.eye(4)
+                Ab[:3, 3] = d
+                Q[sl, sl] = q * np.block([[np.outer(d, d) / 3.0, d[:, None] / 2.0], [d[None, :] / 2.0, np.ones((1, 1))]])
+            else:
+                continue
             A[sl, sl] = Ab
-            Q[sl, sl] = Pinf - Ab @ Pinf @ Ab.T
             self.aug_x[b.name] = Ab @ self.aug_x[b.name]
         P[:, n:] = P[:, n:] @ A.T
         P[n:, :] = A @ P[n:, :]
@@ -312,7 +347,7 @@ class Eskf:
             P[:Idx.N, :] = phi @ P[:Idx.N, :]
             P[:, :Idx.N] = P[:, :Idx.N] @ phi.T
             P[:Idx.N, :Idx.N] += qd
-            P = self._advance_augmented(P, dt, float(np.linalg.norm(ins.p_WB - x.p_WB)))
+            P = self._advance_augmented(P, dt, float(np.linalg.norm(ins.p_WB - x.p_WB)), ins.p_WB - x.p_WB)
             self.P = 0.5 * (P + P.T)
         else:
             self.P = covariance_step(self.P, phi, qd)
@@ -353,7 +388,7 @@ class Eskf:
             P[:n_core, n_core:] = P_ca
             P[n_core:, :n_core] = P_ca.T
             dist = float(np.sum(np.linalg.norm(np.diff(np.vstack([self.x.p_WB, p_out]), axis=0), axis=1)))
-            self.P = self._advance_augmented(P, float(t_s[-1] - self.t_s), dist)
+            self.P = self._advance_augmented(P, float(t_s[-1] - self.t_s), dist, p_out[-1] - self.x.p_WB)
         else:
             self.P = P_cc
         self.x = NominalState.from_vector(xv)

@@ -70,6 +70,8 @@ class Estimator:
         self.kf: Eskf = self.alignment.filter
         if self.cfg.vision.vo_error_model not in ("white", "markov"):
             raise ConfigError(f"vision.vo_error_model: expected 'white' or 'markov', got {self.cfg.vision.vo_error_model!r}")
+        if self.cfg.vision.vo_slow_frame not in ("camera", "map"):
+            raise ConfigError(f"vision.vo_slow_frame: expected 'camera' or 'map', got {self.cfg.vision.vo_slow_frame!r}")
         self.scale = ScaleEstimator(self.cfg.scale)
         if self.fixed_vo_frame is not None:  # the paper fixes them by calibration (DESIGN.md 7)
             lam, T_WV = self.fixed_vo_frame
@@ -84,6 +86,8 @@ class Estimator:
         """Propagate through IMU samples (validated stream); returns per-sample outputs."""
         n = len(t_s)
         self.counts["imu"].read += n
+        if self._anchor_states and self._slow_in_map and "vo_slow" in self.kf.aug_x:
+            self._set_slow_error_frame()
         out = self.kf.predict_batch(t_s, gyro, acc)
         self.counts["imu"].used += n
         return out
@@ -272,16 +276,31 @@ class Estimator:
         the gyro's z bias (b_gz error 40 -> 100 deg/h within 1 s of fusing, seeds 0-9)."""
         v, kf = self.cfg.vision, self.kf
         k = 3 * v.vo_slow_order
-        kf.augment("vo_slow_C", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+        kf.augment("vo_slow", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
                    markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
+        if self._slow_in_map:
+            self._set_slow_error_frame()
         kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
                    np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
+        kf.augment("vo_scale_path", "vec", np.zeros(4), np.zeros((4, kf.P.shape[0])), np.zeros((4, 4)),
+                   v.scale_rw_sqrt_s**2, path_scale=True)
+        kf.augment("vo_drift_W", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
+                   v.vo_pos_drift_m_sqrt_s**2)
+
+    @property
+    def _slow_in_map(self) -> bool:
+        return self.cfg.vision.vo_slow_frame == "map"
+
+    def _set_slow_error_frame(self) -> None:
+        """vo_slow_frame "map": the slow error builds up in V along the camera's axes of the
+        moment: its noise frame is the filter's ``R_VC = R_WV^T R_WB R_BC``."""
+        R_VC = self.kf.aug_x["theta_WV"].T @ quat_to_rot(self.kf.x.q_WB) @ self.calib.T_BC[:3, :3]
+        self.kf.set_markov_frame("vo_slow", R_VC)
 
     def _add_scale_state(self) -> None:
         """Once the take-off's scale is accepted: lambda, with its WLS sigma, independent of the rest."""
-        v, kf = self.cfg.vision, self.kf
-        kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, kf.P.shape[0])),
-                   [[self.scale_sigma**2]], (self.scale_value * v.scale_rw_sqrt_s) ** 2)
+        kf = self.kf
+        kf.augment("lambda", "vec", [self.scale_value], np.zeros((1, kf.P.shape[0])), [[self.scale_sigma**2]])
 
     def _visual_pose_with_anchor(self, p_VC: np.ndarray, R_VC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The visual pose with the VO's error modelled (vision.vo_error_model "markov").
@@ -294,31 +313,36 @@ class Estimator:
         ``vo_white_*``, plus the along-track error along the horizontal velocity."""
         kf, v = self.kf, self.cfg.vision
         R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
-        e_C, a_C = kf.aug_x["vo_slow_C"][:3], kf.aug_x["vo_drift_C"]
+        e, a_C = kf.aug_x["vo_slow"][:3], kf.aug_x["vo_drift_C"]
         R_WB = quat_to_rot(kf.x.q_WB)
         R_BC, p_BC = self.calib.T_BC[:3, :3], self.calib.T_BC[:3, 3]
         R_WC = R_WB @ R_BC
+        E = R_WV if self._slow_in_map else R_WC  # the slow error's frame: V (map) or C (camera)
         p_WC = kf.x.p_WB + R_WB @ p_BC
         d = p_VC - self._first[3]
         p_meas = p0 + lam * R_WV @ d
         R_meas = R_WV @ R_VC
+        psi = kf.aug_x["vo_scale_path"][:3] + kf.aug_x["vo_drift_W"]
+        p_pred = p_WC + E @ e + psi
         R_pred = R_WC @ so3_exp(a_C)
-        r = np.concatenate([p_meas - (p_WC + R_WC @ e_C), so3_log(R_pred.T @ R_meas)])
+        r = np.concatenate([p_meas - p_pred, so3_log(R_pred.T @ R_meas)])
         n = kf.P.shape[0]
         H = np.zeros((6, n))
         H[0:3, Idx.p] = np.eye(3)
-        H[0:3, Idx.theta] = -R_WB @ skew(p_BC + R_BC @ e_C)
+        H[0:3, Idx.theta] = -R_WB @ skew(p_BC if self._slow_in_map else p_BC + R_BC @ e)
         H[3:6, Idx.theta] = so3_exp(a_C).T @ R_BC.T
         th, pw, sl = kf.aug_slice("theta_WV"), kf.aug_slice("p_WC0"), kf.aug_slice("lambda")
         # The scale and R_WV columns at the PREDICTED displacement, not the measured one: the
         # VO's along-track noise lies along d, and a Jacobian built from it correlates with the
         # residual and walks lambda down (errors in variables; measured: -4 % over the flight).
-        d_hat = R_WV.T @ (p_WC + R_WC @ e_C - p0) / lam
-        H[0:3, th] = lam * R_WV @ skew(d_hat)
+        d_hat = R_WV.T @ (p_pred - p0) / lam
+        H[0:3, th] = lam * R_WV @ skew(d_hat - (e / lam if self._slow_in_map else 0.0))
         H[0:3, pw] = -np.eye(3)
         H[0:3, sl] = -(R_WV @ d_hat)[:, None]
-        e_sl = kf.aug_slice("vo_slow_C")
-        H[0:3, e_sl.start:e_sl.start + 3] = R_WC  # its derivative (order 2) is not seen
+        e_sl = kf.aug_slice("vo_slow")
+        H[0:3, e_sl.start:e_sl.start + 3] = E  # its derivative (order 2) is not seen
+        H[0:3, kf.aug_slice("vo_scale_path").start + np.arange(3)] = np.eye(3)
+        H[0:3, kf.aug_slice("vo_drift_W")] = np.eye(3)
         H[3:6, th] = -R_VC.T
         H[3:6, kf.aug_slice("vo_drift_C")] = right_jacobian(a_C)
         R_p = R_WC @ np.diag(np.square(v.vo_white_p_C_m)) @ R_WC.T
@@ -326,7 +350,18 @@ class Estimator:
         speed = float(np.linalg.norm(v_h))
         if speed > 1e-6:
             u = v_h / speed
-            R_p = R_p + (v.vo_track_white_m * min(1.0, speed / v.vo_track_ref_speed_m_s)) ** 2 * np.outer(u, u)
+            c = np.array([-u[1], u[0], 0.0])
+            # The along-track error lies along the TRUE direction of travel, seen through R_WV:
+            # it leaks across the track by the angle a = c.dv/|v| - (R_WV dtheta_WV)_z between
+            # that and the filter's u. Its variance (from P) adds across the track, where the
+            # VO's error is millimetres: without it a degree of heading in a turn is a 15-sigma
+            # residual, the VO is gated out and the filter diverges (seeds 0-9: x 7.5 m).
+            j = np.zeros(n)
+            j[Idx.v] = c / speed
+            j[th] = -R_WV[2]
+            var_a = float(j @ kf.P @ j)
+            g2 = (v.vo_track_white_m * min(1.0, speed / v.vo_track_ref_speed_m_s)) ** 2
+            R_p = R_p + g2 * (np.outer(u, u) + var_a * np.outer(c, c))
         R = np.zeros((6, 6))
         R[0:3, 0:3] = R_p
         R[3:6, 3:6] = np.diag(np.square(v.vo_white_theta_C_rad))

@@ -12,6 +12,7 @@ from uavpose.eskf import Innovation
 from uavpose.errors import InputError
 from uavpose.eval.consistency import (
     chi2_bounds,
+    anees_over_runs,
     nees,
     nees_summary,
     nis_summary,
@@ -124,3 +125,48 @@ def test_nis_summary_per_type():
     assert out["visual_pose"]["mean_inside"]
     lo, hi = out["visual_pose"]["bounds"]
     assert lo < 6 < hi
+
+
+def _random_walk_kf_nees(rng, runs: int, steps: int, q: float = 1e-4, r: float = 1.0) -> np.ndarray:
+    """NEES of an exactly consistent scalar Kalman filter (random walk, noisy position), whose
+    errors are correlated over ~sqrt(r/q) = 100 steps: (runs, steps)."""
+    out = np.empty((runs, steps))
+    for i in range(runs):
+        x, xh, p = rng.normal(), 0.0, 1.0
+        for k in range(steps):
+            x += rng.normal(0.0, np.sqrt(q))
+            p += q
+            g = p / (p + r)
+            xh += g * (x + rng.normal(0.0, np.sqrt(r)) - xh)
+            p *= 1.0 - g
+            out[i, k] = (x - xh) ** 2 / p
+    return out
+
+
+class TestAneesOverRuns:
+    def test_a_consistent_filter_with_correlated_errors_is_inside_per_time_not_pooled(self):
+        """Why the N-run check: pooled over time the interval is too narrow for correlated samples."""
+        rng = np.random.default_rng(11)
+        trials = [_random_walk_kf_nees(rng, 10, 120) for _ in range(40)]
+        fractions = [anees_over_runs(t, 1)["fraction_inside"] for t in trials]
+        assert np.mean(fractions) == pytest.approx(0.95, abs=0.03)
+        pooled = [chi2_bounds(1, t.size) for t in trials]
+        rejected = np.mean([not lo <= t.mean() <= hi for t, (lo, hi) in zip(trials, pooled)])
+        assert rejected > 0.4  # a correct filter; the pooled interval is wrong for it
+
+    def test_an_overconfident_filter_is_caught(self):
+        rng = np.random.default_rng(12)
+        values = _random_walk_kf_nees(rng, 10, 120) * 2.0  # P half the truth
+        assert anees_over_runs(values, 1)["fraction_inside"] < 0.6
+
+    def test_missing_samples_and_bad_shapes(self):
+        v = np.full((3, 4), np.nan)
+        v[:, 0] = [1.0, 2.0, 3.0]
+        v[0, 1] = 1.5
+        out = anees_over_runs(v, 1)
+        assert out["times"] == 2 and out["runs"] == 3
+        np.testing.assert_allclose(out["anees"], [2.0, 1.5])
+        with pytest.raises(InputError):
+            anees_over_runs(np.full((2, 2), np.nan), 1)
+        with pytest.raises(InputError):
+            anees_over_runs(np.ones(3), 1)

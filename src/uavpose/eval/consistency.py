@@ -129,6 +129,38 @@ def nees_summary(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
     }
 
 
+def anees_over_runs(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
+    """Bar-Shalom's N-run check: ``values`` (N runs, K times) of NEES, NaN where a run has no
+    sample. At each time the average over the runs there should lie in the two-sided ``prob``
+    interval of a chi-square(dof N)/N; a consistent filter has about ``prob`` of the times inside.
+
+    Why per time and not one pooled mean: a run's errors are correlated in time, so its NEES
+    samples are not independent, and the pooled interval (``chi2_bounds(dof, N K)``) is far
+    too narrow for them (tests/eval: it rejects an exactly consistent Kalman filter on a slow
+    random walk in 78 % of trials)."""
+    v = np.asarray(values, dtype=float)
+    if v.ndim != 2 or v.size == 0:
+        raise InputError(f"anees_over_runs: values must be (runs, times), got {np.shape(v)}")
+    n = np.sum(np.isfinite(v), axis=0)
+    keep = n > 0
+    if not keep.any():
+        raise InputError("anees_over_runs: no NEES values")
+    a = np.nanmean(v[:, keep], axis=0)
+    n = n[keep]
+    lo = chi2.ppf((1.0 - prob) / 2.0, dof * n) / n
+    hi = chi2.ppf((1.0 + prob) / 2.0, dof * n) / n
+    runs = int(n.max())
+    return {
+        "dof": int(dof),
+        "runs": runs,
+        "times": int(keep.sum()),
+        "anees": a,
+        "bounds_full": list(chi2_bounds(dof, runs, prob)),  # the interval where all runs have a sample
+        "fraction_inside": float(np.mean((a >= lo) & (a <= hi))),
+        "mean": float(np.mean(a)),
+    }
+
+
 def _record_dof(rec: Any) -> int:
     dof = _field(rec, "dof")
     if dof is None:

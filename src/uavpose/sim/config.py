@@ -141,7 +141,7 @@ class VoSimConfig:
     start: str = "takeoff"  # VO starts at "takeoff" (start of the climb) or "zero" (t = 0)
     pos_white_C_m: tuple[float, float, float] = (0.005, 0.005, 0.015)  # x_C, y_C, z_C (optical) [m]
     pos_drift_V_m_sqrt_s: float = 0.005  # isotropic position random walk in V [m/sqrt(s)]
-    pos_slow_C_m: tuple[float, float, float] = (0.44, 0.20, 1.00)  # slow error in C, RMS over a flight [m]
+    pos_slow_C_m: tuple[float, float, float] = (0.44, 0.20, 1.00)  # slow error in C, RMS over a flight [m] ("camera")
     pos_slow_length_m: float = 30.0  # correlation length of the slow error, in distance travelled [m]
     pos_track_white_m: float = 0.78  # white along-track error at >= track_ref_speed [m]
     track_ref_speed_m_s: float = 1.5  # horizontal speed at which the along-track error is full [m/s]
@@ -151,7 +151,25 @@ class VoSimConfig:
     # True: each flight's slow position error has RMS pos_slow_C_m and its ln(scale) walk RMS
     # log_scale_drift_sqrt_s * sqrt(T/2) over the VO's span T (the walk's expected RMS); only
     # their shapes are random. False: free draws (the RMSE then varies ~+-45 % between seeds).
+    # (slow_error_frame "camera" only.)
     per_flight_rms: bool = True
+    # "camera": the slow error is a process per camera axis that turns with the camera (session
+    # 1-2's, the demo's default: it reproduces the paper's row per flight; a filter that models
+    # it is overconfident in yaw, since the error's turning carries a heading it linearizes
+    # badly). "map": it builds up in V, driven along the camera's axes of the moment, and stays
+    # in the map when the camera turns, as a VO's drift does (pos_slow_map_C_m; typical_*).
+    slow_error_frame: str = "camera"
+    # "map": stationary level per camera axis: (0.44, 0.20, 1.00) x 1.19 so that a flight's RMS
+    # matches "camera"'s (seeds 0-19, true lambda and T_WV: x 0.480 m, y 1.147 m).
+    pos_slow_map_C_m: tuple[float, float, float] = (0.52, 0.24, 1.19)  # [m]
+    # "map", True: a typical flight. The slow error and the ln(scale) walk are drawn again (their
+    # own stream) until the flight's RMS of each, the slow error per axis of W and the walk, is
+    # within typical_tolerance of its expected value on this path (the closest of
+    # typical_max_draws otherwise). The draws stay those of the Gaussian processes, so a filter
+    # that models them can be consistent; rescaling a draw to its level ("camera") cannot.
+    typical_flight: bool = True
+    typical_tolerance: float = 0.15  # [-]
+    typical_max_draws: int = 2000  # [-]
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
 from ..dataset import Dataset, VoStream
+from ..errors import ConfigError
 from ..geometry import pose_inv, rots_to_rpy, wrap_angle
 from .config import VoSimConfig
 from .trajectory import Kinematics, quats_to_rots_wxyz, rots_to_quats_wxyz
@@ -37,32 +38,34 @@ def _random_walk(n: int, dt_s: float, density: np.ndarray, rng: np.random.Genera
     return np.cumsum(steps, axis=0)
 
 
-def _smooth_markov(n: int, step: float, sigma: np.ndarray, tau: float, rng: np.random.Generator) -> np.ndarray:
-    """Critically damped second-order Gauss-Markov process per column on a uniform grid of ``n``
-    points ``step`` apart, zero at the first: ``x_k = 2r x_{k-1} − r² x_{k-2} + b w_k``,
-    ``r = exp(−step/τ)``, stationary std ``sigma``. Smooth, bounded, decorrelating over ~τ."""
-    w = rng.standard_normal((n, len(sigma)))
-    if tau <= 0.0 or step <= 0.0 or not np.any(sigma):
-        return np.zeros_like(w)
-    r = math.exp(-step / tau)
-    b = math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
-    w[0] = 0.0
-    return lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0) * sigma
-
-
-def _slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator) -> np.ndarray:
+def _slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator,
+                          R_VC: np.ndarray | None = None) -> np.ndarray:
     """The slow error at each pose of the path ``p`` (N, 3): a second-order Gauss-Markov process
     in the distance travelled (correlation length ``length_m``), not in time. A VO drifts as it
     moves and holds still when the camera does (drift is quoted per metre of path, as KITTI's
     and TUM's RPE); a process in time would drift while hovering. Drawn on N points evenly
-    spaced along the path (fixed shape: same seed, same bytes), read at each pose's distance."""
+    spaced along the path (fixed shape: same seed, same bytes), read at each pose's distance.
+
+    ``R_VC`` (N, 3, 3): the error builds up in V, driven along the camera's axes of the moment
+    (``sigma`` per camera axis: the stationary level while the camera holds its attitude). The
+    error already made stays in the map when the camera turns, as a VO's does; it does not swing
+    round with the camera. None: the process per axis of ``p``'s frame."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
     n = len(p)
     step = s[-1] / (n - 1) if n > 1 else 0.0
-    grid = _smooth_markov(n, step, sigma, length_m, rng)
-    if step <= 0.0:
-        return grid
+    sigma = np.asarray(sigma, dtype=float)
+    w = rng.standard_normal((n, len(sigma)))
+    if length_m <= 0.0 or step <= 0.0 or not np.any(sigma):
+        return np.zeros_like(w)
     s_grid = np.arange(n) * step
+    w = w * sigma
+    if R_VC is not None:
+        near = np.clip(np.searchsorted(s, s_grid), 0, n - 1)
+        w = np.einsum("nij,nj->ni", R_VC[near], w)
+    r = math.exp(-step / length_m)
+    b = math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
+    w[0] = 0.0
+    grid = lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0)
     return np.column_stack([np.interp(s, s_grid, grid[:, j]) for j in range(grid.shape[1])])
 
 
@@ -71,6 +74,30 @@ def _fix_rms(x: np.ndarray, target: np.ndarray) -> np.ndarray:
     rms = np.sqrt(np.mean(x * x, axis=0))
     gain = np.divide(np.asarray(target, dtype=float), rms, out=np.zeros_like(rms), where=rms > 0.0)
     return x * gain
+
+
+def _slow_error_ms_W(p: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, sigma: np.ndarray, length_m: float) -> np.ndarray:
+    """Expected mean square per axis of W, over the poses, of :func:`_slow_error_over_path` on
+    this path (no draw: its covariance carried along the same grid)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    n = len(p)
+    step = s[-1] / (n - 1) if n > 1 else 0.0
+    if length_m <= 0.0 or step <= 0.0 or not np.any(sigma):
+        return np.zeros(3)
+    r = math.exp(-step / length_m)
+    b2 = (1.0 - r * r) ** 3 / (1.0 + r * r)
+    near = np.clip(np.searchsorted(s, np.arange(n) * step), 0, n - 1)
+    Q = np.einsum("nij,j,nkj->nik", R_VC[near], np.square(sigma), R_VC[near]) * b2
+    A = np.kron(np.array([[2.0 * r, -r * r], [1.0, 0.0]]), np.eye(3))  # [x_k, x_k-1]
+    P = np.zeros((6, 6))
+    var = np.zeros((n, 3, 3))
+    for k in range(1, n):
+        P = A @ P @ A.T
+        P[:3, :3] += Q[k]
+        var[k] = P[:3, :3]
+    grid_ms = np.einsum("ij,njk,ik->ni", R_WV, var, R_WV)  # diag(R_WV var R_WV^T)
+    at_pose = np.clip(np.round(s / step).astype(int), 0, n - 1)
+    return grid_ms[at_pose].mean(axis=0)
 
 
 def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> np.ndarray:
@@ -89,6 +116,28 @@ def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> n
     return (u * gain[:, None]) @ R_WV  # R_WV^T (u gain), row-wise
 
 
+def _typical_map_errors(p_VC: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, n: int, dt: float, cfg: VoSimConfig,
+                        sub: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The ln(scale) walk and the slow error in V (``slow_error_frame`` "map"): drawn from ``sub``
+    again until the flight's RMS of each (the slow error per axis of W, the walk) is within
+    ``typical_tolerance`` of its expected value on this path, the closest of
+    ``typical_max_draws`` otherwise (``typical_flight``; False: one free draw)."""
+    sigma = np.asarray(cfg.pos_slow_map_C_m, dtype=float)
+    want = np.concatenate([np.sqrt(_slow_error_ms_W(p_VC, R_VC, R_WV, sigma, cfg.pos_slow_length_m)),
+                           [cfg.log_scale_drift_sqrt_s * math.sqrt((n - 1) * dt / 2.0)]])  # the walk's expected RMS
+    best = None
+    for _ in range(cfg.typical_max_draws if cfg.typical_flight else 1):
+        log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), sub)[:, 0]
+        slow_V = _slow_error_over_path(p_VC, sigma, cfg.pos_slow_length_m, sub, R_VC)
+        got = np.concatenate([np.sqrt(np.mean((slow_V @ R_WV.T) ** 2, axis=0)), [np.sqrt(np.mean(log_scale**2))]])
+        off = float(np.max(np.abs(np.divide(got, want, out=np.ones_like(got), where=want > 0.0) - 1.0)))
+        if best is None or off < best[0]:
+            best = (off, log_scale, slow_V)
+        if off <= cfg.typical_tolerance:
+            break
+    return best[1], best[2]
+
+
 def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.random.Generator) -> tuple[VoStream, np.ndarray]:
     """VO poses at the instants of ``kin`` (its first instant defines V). Returns the stream and
     the true ``T_WV`` (4x4). All draws have fixed shapes (same seed, same bytes)."""
@@ -101,13 +150,20 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
 
     att_drift = _random_walk(n, dt, np.radians(cfg.att_drift_C_deg_sqrt_s), rng)
     att_white = np.radians(cfg.att_white_C_deg) * rng.standard_normal((n, 3))
-    log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), rng)[:, 0]
-    pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
-    pos_slow_C = _slow_error_over_path(p_VC, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_length_m, rng)
-    if cfg.per_flight_rms:  # the flight's own error level is the configured one; only its shape is random
-        pos_slow_C = _fix_rms(pos_slow_C, np.asarray(cfg.pos_slow_C_m))
-        span_s = (n - 1) * dt
-        log_scale = _fix_rms(log_scale[:, None], np.array([cfg.log_scale_drift_sqrt_s * math.sqrt(span_s / 2.0)]))[:, 0]
+    if cfg.slow_error_frame == "map":
+        log_scale, pos_slow_V = _typical_map_errors(p_VC, R_VC, R_WV, n, dt, cfg, np.random.default_rng(rng.integers(2**63)))
+        pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
+    elif cfg.slow_error_frame == "camera":
+        log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), rng)[:, 0]
+        pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
+        pos_slow_C = _slow_error_over_path(p_VC, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_length_m, rng)
+        if cfg.per_flight_rms:  # the flight's own error level is the configured one; only its shape is random
+            pos_slow_C = _fix_rms(pos_slow_C, np.asarray(cfg.pos_slow_C_m))
+            span_s = (n - 1) * dt
+            log_scale = _fix_rms(log_scale[:, None], np.array([cfg.log_scale_drift_sqrt_s * math.sqrt(span_s / 2.0)]))[:, 0]
+        pos_slow_V = np.einsum("nij,nj->ni", R_VC, pos_slow_C)
+    else:
+        raise ConfigError(f"sim.vo.slow_error_frame: expected 'camera' or 'map', got {cfg.slow_error_frame!r}")
     pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
     track = rng.standard_normal(n)
     # V is the camera frame of the first pose: that pose is exact (ORB-SLAM outputs the identity).
@@ -119,7 +175,7 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     R_VC_meas = R_VC @ R_err.as_matrix()
     increments = np.diff(p_VC, axis=0, prepend=p_VC[:1])
     p_scaled = np.cumsum(np.exp(log_scale)[:, None] * increments, axis=0) + p_VC[0]
-    p_meas = p_scaled + pos_drift + pos_track_V + np.einsum("nij,nj->ni", R_VC, pos_white_C + pos_slow_C)
+    p_meas = p_scaled + pos_drift + pos_track_V + pos_slow_V + np.einsum("nij,nj->ni", R_VC, pos_white_C)
 
     stream = VoStream(
         t_s=kin.t_s,
