@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from uavpose.config import ImuConfig
@@ -576,3 +577,43 @@ def test_second_order_markov_block_keeps_its_stationary_covariance_and_composes(
         kf.augment("bad", "vec", np.zeros(5), np.zeros((5, 21)), np.zeros((5, 5)), markov=(sigma, L), markov_order=2)
     np.testing.assert_array_equal(kf.P, snap)  # refused before anything changed
     assert [b.name for b in kf.aug] == ["e"]
+
+
+def test_path_scale_block_sums_the_relative_error_of_each_step() -> None:
+    """psi <- psi + l dp (the scale of each increment, a VO's scale drift); its covariance over a
+    step is the integrated random walk's: q [[dp dp^T dt/3, dp dt/2], [., dt]] after the transition."""
+    rng = np.random.default_rng(SEED + 7)
+    kf = _filter(_state(rng), _random_spd(rng), 1.0)
+    q = 4e-6
+    kf.augment("scale", "vec", np.array([0.1, 0.0, -0.2, 0.01]), np.zeros((4, 15)), np.diag([0.0, 0.0, 0.0, 1e-4]), q, path_scale=True)
+    P0 = kf.P.copy()
+    d = np.array([3.0, -1.0, 0.5])
+    P = kf._advance_augmented(kf.P.copy(), 2.0, float(np.linalg.norm(d)), d)
+    np.testing.assert_allclose(kf.aug_x["scale"], [0.1 + 0.01 * 3.0, -0.01, -0.2 + 0.005, 0.01], rtol=1e-12)
+    A = np.eye(4)
+    A[:3, 3] = d
+    Q = q * 2.0 * np.block([[np.outer(d, d) / 3.0, d[:, None] / 2.0], [d[None, :] / 2.0, np.ones((1, 1))]])
+    np.testing.assert_allclose(P[15:, 15:], A @ P0[15:, 15:] @ A.T + Q, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(P[:15, 15:], P0[:15, 15:] @ A.T, atol=1e-15)
+    P = kf._advance_augmented(P, 1.0, 0.0, np.zeros(3))  # hovering: psi holds, l still walks
+    np.testing.assert_allclose(np.diag(P)[15:18], np.diag(A @ P0[15:, 15:] @ A.T + Q)[:3], rtol=1e-12)
+    with pytest.raises(FilterError, match="path-scale"):
+        kf.augment("bad", "vec", np.zeros(3), np.zeros((3, 19)), np.zeros((3, 3)), q, path_scale=True)
+
+
+def test_markov_frame_turns_the_noise_not_the_state() -> None:
+    """A Gauss-Markov block driven along the axes of M: after many correlation lengths its
+    covariance is M diag(sigma^2) M^T (and sigma^2/L^2 likewise for the derivative)."""
+    rng = np.random.default_rng(SEED + 8)
+    kf = _filter(_state(rng), _random_spd(rng), 1.0)
+    sigma = np.array([0.5, 0.2, 1.0])
+    kf.augment("slow", "vec", np.zeros(6), np.zeros((6, 15)), np.zeros((6, 6)), markov=(sigma, 30.0), markov_order=2)
+    M = Rotation.from_rotvec([0.3, -0.2, 1.1]).as_matrix()
+    kf.set_markov_frame("slow", M)
+    P = kf.P.copy()
+    for _ in range(200):
+        P = kf._advance_augmented(P, 1.0, 5.0)
+    np.testing.assert_allclose(P[15:18, 15:18], M @ np.diag(sigma**2) @ M.T, atol=1e-6)
+    np.testing.assert_allclose(P[18:21, 18:21], M @ np.diag(sigma**2) @ M.T / 900.0, atol=1e-8)
+    with pytest.raises(FilterError, match="state.other"):
+        kf.set_markov_frame("other", M)

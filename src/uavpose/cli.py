@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .errors import UavposeError
+from .errors import ConfigError, UavposeError
 
 
 def _seeds(args: argparse.Namespace) -> list[int]:
@@ -32,12 +32,14 @@ def _progress(total: int, unit: str):
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import DemoConfig, frontend_demo_config, run_demo, summary_rows
+    from .demo import DemoConfig, frontend_demo_config, map_demo_config, run_demo, summary_rows
     from .eval.table2 import format_table2
 
     seeds = _seeds(args)
     out = Path(args.out) if args.out else None
-    cfg = frontend_demo_config() if args.vo_frontend else DemoConfig()
+    if args.vo_frontend and args.slow_error == "map":
+        raise ConfigError("demo: --slow-error map is a VO emulator setting; it does not go with --vo-frontend")
+    cfg = frontend_demo_config() if args.vo_frontend else map_demo_config() if args.slow_error == "map" else DemoConfig()
     with _progress(len(seeds), "seeds") as bar:
         result = run_demo(seeds, out, cfg, progress=lambda _s: bar.update(1))
     m = result.get("mean", result)
@@ -55,6 +57,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if out:
         where = f"{out}/report.html and the run files" if len(seeds) == 1 else f"{out}/seed_NN/ per seed and {out}/metrics.json (per seed and mean)"
         print(f"wrote {where}")
+    c = m.get("consistency")
+    if c and "runs" in c.get("pose_nees", {}):
+        pn, sn = c["pose_nees"], c["state_nees"]
+        print(f"consistency over {pn['runs']} seeds: their average NEES inside its 95 % chi-square interval at "
+              f"{100 * pn['fraction_inside']:.0f} % (pose) and {100 * sn['fraction_inside']:.0f} % (full state) of {pn['times']} times")
+        for kind, row in c["nis"].items():
+            inside = "inside" if row["mean_inside"] else "outside"
+            print(f"  NIS {kind}: {row['mean_nis']:.3f} over {row['accepted']} updates, {inside} [{row['bounds'][0]:.3f}, {row['bounds'][1]:.3f}]")
     return 0
 
 
@@ -162,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", help="output folder (trajectory.tum, metrics.json, config.yaml)")
     d.add_argument("--vo-frontend", action="store_true",
                    help="render frames along the flight and run uavpose's VO on them instead of the VO emulator (minutes)")
+    d.add_argument("--slow-error", default="camera", choices=("camera", "map"),
+                   help="the VO emulator's slow error: turning with the camera (default) or built up in the map, "
+                        "the filter told so (the matched model of the consistency check)")
     d.set_defaults(func=cmd_demo)
     s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
     s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")

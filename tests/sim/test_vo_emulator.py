@@ -6,12 +6,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from uavpose.errors import ConfigError
 from uavpose.geometry import pose_inv
 from uavpose.sim.config import noise_free
 from uavpose.sim.scenarios import default_config, simulate
 from uavpose.sim.trajectory import quats_to_rots_wxyz
-from uavpose.sim.vo_emulator import _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
+from uavpose.sim.vo_emulator import _slow_error_ms_W, _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
 
 PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.799, "yaw_deg": 3.384}
 
@@ -148,3 +150,56 @@ def test_takeoff_height_changes_keep_the_scale_observable():
         dz, dh = z_vo[b] - z_vo[a], z_true[b] - z_true[a]
         lam = float(dz @ dh / (dz @ dz))
         assert lam == pytest.approx(18.265, rel=0.03), (seed, lam)
+
+
+class TestMapFrame:
+    """slow_error_frame "map": the slow error builds up in V and stays there when the camera turns."""
+
+    cfg = default_config("paper-outdoor")
+
+    def test_error_made_stays_in_the_map_and_new_error_follows_the_camera(self):
+        n = 401
+        x = np.concatenate([np.linspace(0.0, 60.0, 201), np.full(200, 60.0)])  # 60 m, then a turn on the spot
+        p = np.column_stack([x, np.zeros(n), np.zeros(n)])
+        turned = Rotation.from_rotvec([0.0, np.pi / 2, 0.0]).as_matrix()  # z_C -> x_V
+        R_VC = np.stack([np.eye(3)] * 201 + [turned] * 200)
+        e = _slow_error_over_path(p, np.array([0.0, 0.0, 1.0]), 30.0, np.random.default_rng(3), R_VC)
+        np.testing.assert_array_equal(e[:201, :2], 0.0)  # driven along z_C = z_V before the turn
+        assert np.abs(e[:201, 2]).max() > 0.1
+        np.testing.assert_allclose(e[201:], np.broadcast_to(e[200], (200, 3)), atol=1e-12)  # no travel: the map's error holds
+        p2 = np.column_stack([np.linspace(0.0, 60.0, n), np.zeros(n), np.zeros(n)])
+        e2 = _slow_error_over_path(p2, np.array([0.0, 0.0, 1.0]), 30.0, np.random.default_rng(3), np.stack([turned] * n))
+        np.testing.assert_allclose(e2[:, 1:], 0.0, atol=1e-15)  # the camera turned first: along x_V only
+        assert np.abs(e2[:, 0]).max() > 0.1
+
+    def test_a_typical_flight_has_the_expected_level_per_axis_of_W(self):
+        vo = dataclasses.replace(self.cfg.vo, slow_error_frame="map")
+        for seed in (0, 3):
+            d = simulate("paper-outdoor", seed, _only(self.cfg, slow_error_frame="map", pos_slow_map_C_m=vo.pos_slow_map_C_m))
+            R_VC, p_VC_m = _true_T_VC(d)
+            R_WV = np.asarray(d.meta["T_WV_truth"])[:3, :3]
+            err_W = (d.vo.p_VC * 18.265 - p_VC_m) @ R_WV.T
+            want = np.sqrt(_slow_error_ms_W(p_VC_m, R_VC, R_WV, np.asarray(vo.pos_slow_map_C_m), vo.pos_slow_length_m))
+            got = np.sqrt(np.mean(err_W**2, axis=0))
+            assert np.all(np.abs(got / want - 1.0) <= vo.typical_tolerance + 1e-9), (seed, got, want)
+
+    def test_expected_level_matches_free_draws(self):
+        """_slow_error_ms_W is the mean square of the process it describes (200 free draws)."""
+        d = simulate("paper-outdoor", 0, noise_free(self.cfg))
+        R_VC, p_VC_m = _true_T_VC(d)
+        R_WV = np.asarray(d.meta["T_WV_truth"])[:3, :3]
+        sigma = np.array([0.5, 0.2, 1.0])
+        ms = np.mean([np.mean((_slow_error_over_path(p_VC_m, sigma, 30.0, np.random.default_rng(k), R_VC) @ R_WV.T) ** 2, axis=0)
+                      for k in range(200)], axis=0)
+        np.testing.assert_allclose(ms, _slow_error_ms_W(p_VC_m, R_VC, R_WV, sigma, 30.0), rtol=0.15)
+
+    def test_vo_alone_matches_the_papers_row_over_10_seeds(self):
+        cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, slow_error_frame="map"))
+        rows = [vo_alone_rmse(simulate("paper-outdoor", s, cfg)) for s in range(10)]
+        for key, paper in PAPER_ORB_SLAM.items():
+            assert float(np.mean([r[key] for r in rows])) == pytest.approx(paper, rel=0.25), key
+
+    def test_unknown_frame_is_a_config_error(self):
+        cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, slow_error_frame="body"))
+        with pytest.raises(ConfigError, match="slow_error_frame"):
+            simulate("paper-outdoor", 0, cfg)
