@@ -5,7 +5,7 @@ Measures, within one run so the ratios mean something on a shared machine:
 - the readable reference ``Eskf.predict`` in steps/s;
 - the whole pipeline on the paper-outdoor simulation (alignment, scale, every update) in IMU
   samples per second of wall time, and its real-time factor; with the white VO model (the
-  default) and with the demo's "markov" one (16 augmented states).
+  default) and with the demo's "markov" one (23 augmented states).
 Pinned to one core with ``taskset -c 0`` when available (run: ``python benchmarks/filter_steps.py``).
 """
 
@@ -62,10 +62,10 @@ def main() -> None:
     print(f"reference Eskf.predict:     {m / reference:12,.0f} IMU steps/s  (batch is {n / batch / (m / reference):.0f}x)")
     print(f"whole pipeline, paper-outdoor ({len(ds.imu)} IMU samples, {len(ds.vo)} VO, {len(ds.range)} range, {len(ds.mag)} mag):")
     print(f"                            {len(ds.imu) / whole:12,.0f} IMU samples/s, {whole:.2f} s for {dur:.0f} s of data ({dur / whole:.0f}x real time)")
-    markov = DemoConfig().estimator  # the demo's filter: 15 + 16 augmented states
+    markov = DemoConfig().estimator  # the demo's filter: 15 + 23 augmented states
     run_pipeline(ds, markov)
     whole_m = best_of(lambda: run_pipeline(ds, markov), 3)
-    print("the same with vision.vo_error_model 'markov' (31 states once fusing, the demo's filter):")
+    print("the same with vision.vo_error_model 'markov' (38 states once fusing, the demo's filter):")
     print(f"                            {len(ds.imu) / whole_m:12,.0f} IMU samples/s, {whole_m:.2f} s ({dur / whole_m:.0f}x real time)")
 
 
