@@ -153,8 +153,11 @@ def _markov_transition(order: int, sigma: np.ndarray, length_m: float, s_m: floa
     if order == 1:
         return a * np.eye(k), np.diag(sigma**2)
     b = 1.0 / length_m
-    phi = a * np.array([[1.0 + b * s_m, s_m], [-b * b * s_m, 1.0 - b * s_m]])
-    return np.kron(phi, np.eye(k)), np.kron(np.diag([1.0, b * b]), np.diag(sigma**2))
+    A = np.zeros((2 * k, 2 * k))  # kron([[1 + bs, s], [-b^2 s, 1 - bs]] a, I_k), filled directly
+    i = np.arange(k)
+    A[i, i], A[i, k + i] = a * (1.0 + b * s_m), a * s_m
+    A[k + i, i], A[k + i, k + i] = -a * b * b * s_m, a * (1.0 - b * s_m)
+    return A, np.diag(np.concatenate([sigma**2, b * b * sigma**2]))
 
 
 @dataclass(frozen=True)
@@ -306,9 +309,11 @@ class Eskf:
                 order, sigma, length = markov[b.name]
                 Ab, Pinf = _markov_transition(order, sigma, length, dist_m)
                 Qb = Pinf - Ab @ Pinf @ Ab.T
-                if b.name in self._aug_frame:  # noise along the axes of a frame M: Q <- K Q K^T
-                    K = np.kron(np.eye(order), self._aug_frame[b.name])
-                    Qb = K @ Qb @ K.T
+                if b.name in self._aug_frame:  # noise along the axes of a frame M: Q <- K Q K^T, K = diag(M, .., M)
+                    M = self._aug_frame[b.name]
+                    for r in range(order):
+                        for c in range(order):
+                            Qb[3 * r:3 * r + 3, 3 * c:3 * c + 3] = M @ Qb[3 * r:3 * r + 3, 3 * c:3 * c + 3] @ M.T
                 Q[sl, sl] = Qb
             elif b.name in self._aug_path:
                 d = np.zeros(3) if disp_W is None else np.asarray(disp_W, dtype=float)
