@@ -269,11 +269,13 @@ class Estimator:
         self._add_vo_error_states()
 
     def _add_vo_error_states(self) -> None:
-        """The VO's slow position error in C (Gauss-Markov in distance) and its attitude drift in
-        C (random walk), both zero at V's first frame, where they start, not at the scale's
-        acceptance: by then the emulator's drift has grown for the whole climb (0.26 deg per axis
-        after its 4.5 s), and states added then with zero covariance pulled that into the yaw and
-        the gyro's z bias (b_gz error 40 -> 100 deg/h within 1 s of fusing, seeds 0-9)."""
+        """The VO's error states, all zero at V's first frame, where they start (not at the
+        scale's acceptance: by then the emulator's drift has grown for the whole climb, 0.26 deg
+        per axis after its 4.5 s, and states added then with zero covariance pulled it into the
+        yaw and the gyro's z bias, b_gz error 40 -> 100 deg/h within 1 s of fusing, seeds 0-9):
+        the slow position error (Gauss-Markov in distance, in C or V by ``vo_slow_frame``), the
+        attitude drift in C (random walk), the scale drift of the increments and the error it
+        has built up (path-scale block ``[psi, l]``) and the position random walk in W."""
         v, kf = self.cfg.vision, self.kf
         k = 3 * v.vo_slow_order
         kf.augment("vo_slow", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
@@ -306,11 +308,14 @@ class Estimator:
         """The visual pose with the VO's error modelled (vision.vo_error_model "markov").
 
         Measured (from the VO): ``p~ = p_WC0 + lambda R_WV (p_VC - p_VC0)``, ``R~ = R_WV R_VC``.
-        Predicted: ``p_WC + R_WC e_C`` and ``R_WC Exp(a_C)`` with the slow position error ``e_C``
-        and the attitude drift ``a_C`` of the VO, both in C. H columns beyond the core block:
-        ``lambda R_WV [d x]`` (R_WV), ``-I`` (p_WC0), ``-R_WV d`` (lambda), ``R_WC`` (e_C) on the
-        position rows; ``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows. White part: in C
-        ``vo_white_*``, plus the along-track error along the horizontal velocity."""
+        Predicted: ``p_WC + E e + psi + w`` and ``R_WC Exp(a_C)``: the slow position error ``e``
+        (``E = R_WC``, in C, or ``R_WV``, in V by ``vo_slow_frame``), the scale drift's error
+        ``psi``, the position random walk ``w`` and the attitude drift ``a_C``. H columns beyond
+        the core block: ``lambda R_WV [d x]`` (R_WV; ``d - e/lambda`` when e is in V), ``-I``
+        (p_WC0), ``-R_WV d`` (lambda), ``E`` (e), ``I`` (psi, w) on the position rows;
+        ``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows. White part: in C
+        ``vo_white_*``, plus the along-track error along the horizontal velocity and its leak
+        across the track."""
         kf, v = self.kf, self.cfg.vision
         R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
         e, a_C = kf.aug_x["vo_slow"][:3], kf.aug_x["vo_drift_C"]
