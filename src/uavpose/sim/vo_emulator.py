@@ -6,7 +6,8 @@ The VO reports the camera pose in V (the true camera frame at the VO's first fra
 - position: scale drift on each increment, ``p' = Σ exp(ℓ_k) Δp_k``; plus a small isotropic random
   walk in V; plus errors in C (``R_VC e_C``), largest along the optical axis: small white noise
   and a slow, smooth, bounded error (second-order Gauss-Markov in the distance travelled, its
-  level fixed per flight).
+  level fixed per flight). ``slow_error_frame`` "map": the slow error builds up in V instead,
+  driven along the camera's axes of the moment, from typical draws (see VoSimConfig).
 Position and attitude errors are independent (not coupled through the path), on purpose.
 """
 
