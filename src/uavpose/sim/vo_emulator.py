@@ -39,6 +39,18 @@ def _random_walk(n: int, dt_s: float, density: np.ndarray, rng: np.random.Genera
     return np.cumsum(steps, axis=0)
 
 
+def _path_grid(p: np.ndarray, length_m: float) -> tuple[np.ndarray, float, float, float]:
+    """The distance travelled at each pose of ``p`` (N,), the step of the N-point grid evenly
+    spaced along it, and the AR(2) pole ``r = exp(-step / length_m)`` and input gain ``b`` of a
+    unit critically damped Gauss-Markov process on that grid (step 0: no travel)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    step = s[-1] / (len(p) - 1) if len(p) > 1 else 0.0
+    if length_m <= 0.0 or step <= 0.0:
+        return s, 0.0, 0.0, 0.0
+    r = math.exp(-step / length_m)
+    return s, step, r, math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
+
+
 def _slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator,
                           R_VC: np.ndarray | None = None) -> np.ndarray:
     """The slow error at each pose of the path ``p`` (N, 3): a second-order Gauss-Markov process
@@ -51,20 +63,17 @@ def _slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng
     (``sigma`` per camera axis: the stationary level while the camera holds its attitude). The
     error already made stays in the map when the camera turns, as a VO's does; it does not swing
     round with the camera. None: the process per axis of ``p``'s frame."""
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s, step, r, b = _path_grid(p, length_m)
     n = len(p)
-    step = s[-1] / (n - 1) if n > 1 else 0.0
     sigma = np.asarray(sigma, dtype=float)
     w = rng.standard_normal((n, len(sigma)))
-    if length_m <= 0.0 or step <= 0.0 or not np.any(sigma):
+    if step <= 0.0 or not np.any(sigma):
         return np.zeros_like(w)
     s_grid = np.arange(n) * step
     w = w * sigma
     if R_VC is not None:
         near = np.clip(np.searchsorted(s, s_grid), 0, n - 1)
         w = np.einsum("nij,nj->ni", R_VC[near], w)
-    r = math.exp(-step / length_m)
-    b = math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
     w[0] = 0.0
     grid = lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0)
     return np.column_stack([np.interp(s, s_grid, grid[:, j]) for j in range(grid.shape[1])])
@@ -80,15 +89,12 @@ def _fix_rms(x: np.ndarray, target: np.ndarray) -> np.ndarray:
 def _slow_error_ms_W(p: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, sigma: np.ndarray, length_m: float) -> np.ndarray:
     """Expected mean square per axis of W, over the poses, of :func:`_slow_error_over_path` on
     this path (no draw: its covariance carried along the same grid)."""
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s, step, r, b = _path_grid(p, length_m)
     n = len(p)
-    step = s[-1] / (n - 1) if n > 1 else 0.0
-    if length_m <= 0.0 or step <= 0.0 or not np.any(sigma):
+    if step <= 0.0 or not np.any(sigma):
         return np.zeros(3)
-    r = math.exp(-step / length_m)
-    b2 = (1.0 - r * r) ** 3 / (1.0 + r * r)
     near = np.clip(np.searchsorted(s, np.arange(n) * step), 0, n - 1)
-    Q = np.einsum("nij,j,nkj->nik", R_VC[near], np.square(sigma), R_VC[near]) * b2
+    Q = np.einsum("nij,j,nkj->nik", R_VC[near], np.square(sigma), R_VC[near]) * b * b
     A = np.kron(np.array([[2.0 * r, -r * r], [1.0, 0.0]]), np.eye(3))  # [x_k, x_k-1]
     P = np.zeros((6, 6))
     var = np.zeros((n, 3, 3))
