@@ -138,11 +138,49 @@ def test_filter_is_consistent_when_it_models_the_map_frame_slow_error(map_seeds1
     assert c["pose_nees"]["fraction_inside"] >= 0.9, c["pose_nees"]
     assert c["state_nees"]["fraction_inside"] >= 0.85, c["state_nees"]
     assert c["nis"]["range_height"]["mean_inside"], c["nis"]["range_height"]
-    # the VO NIS is 5.82 (bounds 5.96-6.04): the along-track error's leak across the track is
-    # over-estimated from P; it is not asserted inside, only near
+    # the VO NIS is 5.82 (bounds 5.96-6.04), heavy-tailed by the along-track error's direction
+    # (the next test); it is not asserted inside, only near
     assert 5.5 <= c["nis"]["visual_pose"]["mean_nis"] <= 6.5, c["nis"]["visual_pose"]
 
 
 def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
     for ax in ("x", "y", "roll", "pitch", "yaw"):
         assert map_seeds10["fused"][ax]["rmse"] <= FUSED_BOUND[ax], ax
+
+
+def test_the_vo_nis_shortfall_is_the_along_track_direction():
+    """Issue 4, the diagnosis of the VO NIS on the map model (5.82 pooled, bounds 5.96-6.04, and
+    ~0.9 % of the VO updates gated where a Gaussian gives 0.1 %): the along-track error lies along
+    the TRUE direction of travel, which the filter knows to about a degree; its leak across the
+    track (Estimator._along_track_direction) is the product of two Gaussians, right in variance,
+    heavy in the tails. Told that direction and the true speed (and so no leak), the same filter
+    on the same 10 flights has its VO NIS inside the bounds and a Gaussian's share gated."""
+    from uavpose.demo import consistency, consistency_over_seeds, map_demo_config
+    from uavpose.estimator import Estimator
+    from uavpose.pipeline import run_pipeline
+    from uavpose.sim.scenarios import simulate
+
+    cfg = map_demo_config()
+    per_seed = []
+    mp = pytest.MonkeyPatch()
+    try:
+        for seed in range(10):
+            ds = simulate(cfg.scenario, seed, cfg.sim)
+            tr, R_WV_true = ds.truth, np.asarray(ds.meta["T_WV_truth"])[:3, :3]
+
+            def told(self, tr=tr, R_WV_true=R_WV_true):
+                i = min(int(np.searchsorted(tr.t_s, self.kf.t_s - 1e-9)), len(tr.t_s) - 1)
+                v_h = np.array([tr.v_WB[i, 0], tr.v_WB[i, 1], 0.0])
+                speed = float(np.linalg.norm(v_h))
+                if speed <= 1e-6:
+                    return None
+                u = self.kf.aug_x["theta_WV"] @ R_WV_true.T @ v_h / speed  # as the filter maps V to W
+                return u, speed, np.zeros(self.kf.P.shape[0])
+
+            mp.setattr(Estimator, "_along_track_direction", told)
+            per_seed.append(consistency(ds, run_pipeline(ds, cfg.estimator)))
+    finally:
+        mp.undo()
+    vo = consistency_over_seeds(per_seed)["nis"]["visual_pose"]
+    assert vo["mean_inside"], vo
+    assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo

@@ -315,7 +315,7 @@ class Estimator:
         (p_WC0), ``-R_WV d`` (lambda), ``E`` (e), ``I`` (psi, w) on the position rows;
         ``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows. White part: in C
         ``vo_white_*``, plus the along-track error along the horizontal velocity and its leak
-        across the track."""
+        across the track (:meth:`_along_track_direction`)."""
         kf, v = self.kf, self.cfg.vision
         R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
         e, a_C = kf.aug_x["vo_slow"][:3], kf.aug_x["vo_drift_C"]
@@ -351,19 +351,10 @@ class Estimator:
         H[3:6, th] = -R_VC.T
         H[3:6, kf.aug_slice("vo_drift_C")] = right_jacobian(a_C)
         R_p = R_WC @ np.diag(np.square(v.vo_white_p_C_m)) @ R_WC.T
-        v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
-        speed = float(np.linalg.norm(v_h))
-        if speed > 1e-6:
-            u = v_h / speed
+        track = self._along_track_direction()
+        if track is not None:
+            u, speed, j = track
             c = np.array([-u[1], u[0], 0.0])
-            # The along-track error lies along the TRUE direction of travel, seen through R_WV:
-            # it leaks across the track by the angle a = c.dv/|v| - (R_WV dtheta_WV)_z between
-            # that and the filter's u. Its variance (from P) adds across the track, where the
-            # VO's error is millimetres: without it a degree of heading in a turn is a 15-sigma
-            # residual, the VO is gated out and the filter diverges (seeds 0-9: x 7.5 m).
-            j = np.zeros(n)
-            j[Idx.v] = c / speed
-            j[th] = -R_WV[2]
             var_a = float(j @ kf.P @ j)
             g2 = (v.vo_track_white_m * min(1.0, speed / v.vo_track_ref_speed_m_s)) ** 2
             R_p = R_p + g2 * (np.outer(u, u) + var_a * np.outer(c, c))
@@ -371,6 +362,29 @@ class Estimator:
         R[0:3, 0:3] = R_p
         R[3:6, 3:6] = np.diag(np.square(v.vo_white_theta_C_rad))
         return r, H, R
+
+    def _along_track_direction(self) -> tuple[np.ndarray, float, np.ndarray] | None:
+        """The VO's along-track error, as the filter sees it: ``(u, speed, j)``, the horizontal
+        direction of travel u in W, the horizontal speed, and the row j of the angle across the
+        track ``a = j dx`` between u and the direction the error really lies along (the TRUE
+        direction of travel, seen through R_WV): ``a = c.dv/|v| - (R_WV dtheta_WV)_z``. None
+        while hovering.
+
+        Its variance ``j P j`` adds across the track, where the VO's error is millimetres:
+        without it a degree of heading in a turn is a 15-sigma residual, the VO is gated out and
+        the filter diverges (seeds 0-9: x 7.5 m). That angle times the along-track error is a
+        product of two Gaussians: the innovation has the right variance but heavier tails than
+        a Gaussian (tests/test_demo.py: told the true direction, the VO NIS comes inside)."""
+        kf = self.kf
+        v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
+        speed = float(np.linalg.norm(v_h))
+        if speed <= 1e-6:
+            return None
+        u = v_h / speed
+        j = np.zeros(kf.P.shape[0])
+        j[Idx.v] = np.array([-u[1], u[0], 0.0]) / speed
+        j[kf.aug_slice("theta_WV")] = -kf.aug_x["theta_WV"][2]
+        return u, speed, j
 
     def vo_alone_frame(self) -> tuple[float, np.ndarray] | None:
         """``(lambda, T_WV)`` for VO alone: the take-off's values as first applied when the
