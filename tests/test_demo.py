@@ -128,6 +128,8 @@ def test_consistency_over_seeds_is_reported(seeds10):
     c = seeds10["consistency"]
     assert c["pose_nees"]["runs"] == 10 and c["pose_nees"]["times"] > 100
     assert c["nis"]["visual_pose"]["accepted"] > 20000
+    runs = c["nis"]["visual_pose"]["over_runs"]
+    assert runs["runs"] == 10 and runs["times"] > 2000
 
 
 def test_filter_is_consistent_when_it_models_the_map_frame_slow_error(map_seeds10):
@@ -138,9 +140,12 @@ def test_filter_is_consistent_when_it_models_the_map_frame_slow_error(map_seeds1
     assert c["pose_nees"]["fraction_inside"] >= 0.9, c["pose_nees"]
     assert c["state_nees"]["fraction_inside"] >= 0.85, c["state_nees"]
     assert c["nis"]["range_height"]["mean_inside"], c["nis"]["range_height"]
-    # the VO NIS is 5.82 (bounds 5.96-6.04), heavy-tailed by the along-track error's direction
-    # (the next test); it is not asserted inside, only near
+    assert c["nis"]["range_height"]["over_runs"]["fraction_inside"] >= 0.93, c["nis"]["range_height"]
+    # the VO NIS is 5.82 (bounds 5.94-6.02 at the 0.999 gate; the seeds' average inside at 92.7 %
+    # of the times), heavy-tailed by the along-track error's direction (the next test); it is not
+    # asserted inside, only near
     assert 5.5 <= c["nis"]["visual_pose"]["mean_nis"] <= 6.5, c["nis"]["visual_pose"]
+    assert c["nis"]["visual_pose"]["over_runs"]["fraction_inside"] >= 0.85, c["nis"]["visual_pose"]
 
 
 def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
@@ -149,7 +154,7 @@ def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
 
 
 def test_the_vo_nis_shortfall_is_the_along_track_direction():
-    """Issue 4, the diagnosis of the VO NIS on the map model (5.82 pooled, bounds 5.96-6.04, and
+    """Issue 4, the diagnosis of the VO NIS on the map model (5.82 pooled, bounds 5.94-6.02, and
     ~0.9 % of the VO updates gated where a Gaussian gives 0.1 %): the along-track error lies along
     the TRUE direction of travel, which the filter knows to about a degree; its leak across the
     track (Estimator._along_track_direction) is the product of two Gaussians, right in variance,
@@ -181,6 +186,7 @@ def test_the_vo_nis_shortfall_is_the_along_track_direction():
             per_seed.append(consistency(ds, run_pipeline(ds, cfg.estimator)))
     finally:
         mp.undo()
-    vo = consistency_over_seeds(per_seed)["nis"]["visual_pose"]
+    vo = consistency_over_seeds(per_seed, gate_probability=cfg.estimator.filter.gate_probability)["nis"]["visual_pose"]
     assert vo["mean_inside"], vo
     assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo
+    assert vo["over_runs"]["fraction_inside"] >= 0.93, vo["over_runs"]

@@ -64,7 +64,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
               f"{100 * pn['fraction_inside']:.0f} % (pose) and {100 * sn['fraction_inside']:.0f} % (full state) of {pn['times']} times")
         for kind, row in c["nis"].items():
             inside = "inside" if row["mean_inside"] else "outside"
-            print(f"  NIS {kind}: {row['mean_nis']:.3f} over {row['accepted']} updates, {inside} [{row['bounds'][0]:.3f}, {row['bounds'][1]:.3f}]")
+            runs = row.get("over_runs")
+            at = f"; the seeds' average inside at {100 * runs['fraction_inside']:.1f} % of {runs['times']} times" if runs else ""
+            print(f"  NIS {kind}: {row['mean_nis']:.3f} over {row['accepted']} accepted updates, {inside} "
+                  f"[{row['bounds'][0]:.3f}, {row['bounds'][1]:.3f}]{at}")
     return 0
 
 

@@ -16,7 +16,7 @@ from .dataset import Dataset
 from .eval.table2 import AXES, STATS, table2_blocks
 from .eval.trajectory import Trajectory
 from .eskf import NominalState
-from .eval.consistency import anees_over_runs, chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
+from .eval.consistency import anees_over_runs, gated_chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
 from .eval.report import write_report
 from .io.atomic import atomic_write_text
 from .io.trajectory import Trajectory as IoTrajectory, write_tum
@@ -119,7 +119,15 @@ def consistency(ds: Dataset, res: RunResult) -> dict:
         errs.append(state_error_vector(est, truth)[0])
         covs.append(P)
         times.append(float(t))
-    out: dict = {"nis": nis_summary([r for r in res.estimator.kf.innovations if t_from is not None and r.t_s >= t_from])}
+    recs = [r for r in res.estimator.kf.innovations if t_from is not None and r.t_s >= t_from]
+    out: dict = {"nis": nis_summary(recs, gate_probability=res.estimator.cfg.filter.gate_probability)}
+    series: dict = {}
+    for r in recs:
+        if r.accepted:
+            s = series.setdefault(r.kind, {"t_s": [], "values": []})
+            s["t_s"].append(float(r.t_s))
+            s["values"].append(float(r.nis))
+    out["_nis_series"] = series  # for the N-run NIS over seeds; not written (innovations.csv has it)
     if errs:
         e, P = np.array(errs), np.array(covs)
         for key, v, dof in (("pose_nees", nees(e[:, :6], P[:, :6, :6]), 6), ("state_nees", nees(e, P), 15)):
@@ -127,24 +135,30 @@ def consistency(ds: Dataset, res: RunResult) -> dict:
     return out
 
 
-def consistency_over_seeds(per_seed: list[dict], prob: float = 0.95) -> dict:
-    """Filter consistency averaged over the seeds: NEES by Bar-Shalom's N-run check (at each
-    snapshot time the seeds' average against chi-square(dof N)/N; the fraction of times inside),
-    NIS pooled per update type (a consistent filter's innovations are white, so pooling is right
-    for them). Snapshots are matched by time to 1 ms."""
+def _over_runs(series: list[dict], dof: int, prob: float) -> dict:
+    """:func:`anees_over_runs` on per-seed ``{"t_s", "values"}``, matched by time to 1 ms."""
+    grid = sorted({round(t, 3) for s in series for t in s["t_s"]})
+    col = {t: j for j, t in enumerate(grid)}
+    v = np.full((len(series), len(grid)), np.nan)
+    for i, s in enumerate(series):
+        for t, x in zip(s["t_s"], s["values"]):
+            v[i, col[round(t, 3)]] = x
+    r = anees_over_runs(v, dof, prob)
+    return {k: r[k] for k in ("dof", "runs", "times", "bounds_full", "fraction_inside", "fraction_below", "fraction_above", "mean")}
+
+
+def consistency_over_seeds(per_seed: list[dict], prob: float = 0.95, gate_probability: float | None = None) -> dict:
+    """Filter consistency averaged over the seeds, by Bar-Shalom's N-run check: at each snapshot
+    time (NEES) or update time (NIS) the seeds' average against chi-square(dof N)/N, and the
+    fraction of times inside (about ``prob`` for a consistent filter). The NIS is also pooled per
+    update type over all seeds and times (a consistent filter's innovations are white, so the
+    pooled mean is a sharper check), against the interval of a chi-square cut at the filter's
+    gate (``gate_probability``: only accepted updates are counted). Matched by time to 1 ms."""
     out: dict = {}
     for key, dof in (("pose_nees", 6), ("state_nees", 15)):
         series = [m[key] for m in per_seed if key in m]
-        if len(series) != len(per_seed):
-            continue
-        grid = sorted({round(t, 3) for s in series for t in s["t_s"]})
-        col = {t: j for j, t in enumerate(grid)}
-        v = np.full((len(series), len(grid)), np.nan)
-        for i, s in enumerate(series):
-            for t, x in zip(s["t_s"], s["values"]):
-                v[i, col[round(t, 3)]] = x
-        r = anees_over_runs(v, dof, prob)
-        out[key] = {k: r[k] for k in ("dof", "runs", "times", "bounds_full", "fraction_inside", "mean")}
+        if len(series) == len(per_seed):
+            out[key] = _over_runs(series, dof, prob)
     nis: dict = {}
     for m in per_seed:
         for kind, row in m["nis"].items():
@@ -155,9 +169,20 @@ def consistency_over_seeds(per_seed: list[dict], prob: float = 0.95) -> dict:
                 acc["sum"] += row["mean_nis"] * row["accepted"]
     for kind, acc in nis.items():
         mean = acc.pop("sum") / acc["accepted"]
-        lo, hi = chi2_bounds(acc["dof"], acc["accepted"], prob)
+        lo, hi = gated_chi2_bounds(acc["dof"], acc["accepted"], prob, gate_probability)
         acc |= {"mean_nis": mean, "bounds": [lo, hi], "mean_inside": bool(lo <= mean <= hi)}
+        series = [m["_nis_series"][kind] for m in per_seed if kind in m.get("_nis_series", {})]
+        if len(series) == len(per_seed):
+            acc["over_runs"] = _over_runs(series, acc["dof"], prob)
     out["nis"] = nis
+    return out
+
+
+def for_json(m: dict) -> dict:
+    """``m`` without what is only kept for the mean over seeds (the NIS series)."""
+    out = dict(m)
+    if "consistency" in out:
+        out["consistency"] = {k: v for k, v in out["consistency"].items() if k != "_nis_series"}
     return out
 
 
@@ -170,15 +195,16 @@ def write_run(d: Path, ds: Dataset, res: RunResult, m: dict, cfg: "DemoConfig", 
     write_scale(d, res, ds.t0_ns)
     labels = {"fused": "fused", "vo": "ORB-SLAM", "ins": "INS"}
     table2 = {labels[k]: m[k] for k in labels if k in m}
-    atomic_write_text(d / "metrics.json", json.dumps({**m, "table2": table2}, indent=2))
+    atomic_write_text(d / "metrics.json", json.dumps({**for_json(m), "table2": table2}, indent=2))
     atomic_write_text(d / "summary.json", json.dumps({"streams": m["streams"], "updates": m["updates"], "scale": m["scale"]}, indent=2))
     atomic_write_text(d / "config.yaml", dump_yaml(cfg))
     if report:
         write_report(d)
 
 
-def mean_metrics(per_seed: list[dict]) -> dict:
-    """Mean over seeds of every Table 2 cell and of the scale."""
+def mean_metrics(per_seed: list[dict], gate_probability: float | None = None) -> dict:
+    """Mean over seeds of every Table 2 cell and of the scale, and the consistency over them
+    (``gate_probability``: the filter's chi-square gate, for the accepted NIS's interval)."""
     mean: dict = {}
     for method in ("fused", "vo", "ins"):
         if all(method in m for m in per_seed):
@@ -190,7 +216,7 @@ def mean_metrics(per_seed: list[dict]) -> dict:
     }
     mean["rate_hz"] = float(np.mean([m["rate_hz"] for m in per_seed]))
     if all("consistency" in m for m in per_seed):
-        mean["consistency"] = consistency_over_seeds([m["consistency"] for m in per_seed])
+        mean["consistency"] = consistency_over_seeds([m["consistency"] for m in per_seed], gate_probability=gate_probability)
     if all("vo_frontend" in m for m in per_seed):
         mean["vo_frontend"] = {k: float(np.mean([m["vo_frontend"][k] for m in per_seed]))
                                for k in ("ate_sim3_m", "path_m", "ate_percent", "fps")
@@ -228,9 +254,9 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
             progress(seed)
     if len(seeds) == 1:
         return per_seed[0]
-    result = {"seeds": per_seed, "mean": mean_metrics(per_seed)}
+    result = {"seeds": per_seed, "mean": mean_metrics(per_seed, cfg.estimator.filter.gate_probability)}
     if out_dir is not None:
-        atomic_write_text(Path(out_dir) / "metrics.json", json.dumps(result, indent=2))
+        atomic_write_text(Path(out_dir) / "metrics.json", json.dumps({**result, "seeds": [for_json(m) for m in per_seed]}, indent=2))
         atomic_write_text(Path(out_dir) / "config.yaml", dump_yaml(cfg))
     return result
 

@@ -13,6 +13,7 @@ from uavpose.errors import InputError
 from uavpose.eval.consistency import (
     chi2_bounds,
     anees_over_runs,
+    gated_chi2_bounds,
     nees,
     nees_summary,
     nis_summary,
@@ -46,6 +47,30 @@ class TestChi2Bounds:
     def test_bad_arguments(self):
         with pytest.raises(InputError):
             chi2_bounds(0, 10)
+
+
+class TestGatedChi2Bounds:
+    def test_no_gate_is_the_chi2_interval(self):
+        assert gated_chi2_bounds(6, 500) == chi2_bounds(6, 500)
+        assert gated_chi2_bounds(6, 500, gate_probability=1 - 1e-12) == pytest.approx(chi2_bounds(6, 500), rel=1e-6)
+
+    def test_the_accepted_mean_of_a_consistent_gated_filter_is_inside(self):
+        """Monte Carlo: chi-square(6) values, those under the 0.999 gate kept; their mean lies in
+        the gated interval in ~95 % of trials. The ungated interval, over this many values, misses
+        them far more often (the gate takes 0.02 off the mean)."""
+        rng = np.random.default_rng(3)
+        cut = chi2.ppf(0.999, 6)
+        x = rng.chisquare(6, (400, 20000))
+        kept = [r[r < cut] for r in x]
+        means = np.array([k.mean() for k in kept])
+        inside = [lo <= m <= hi for m, (lo, hi) in zip(means, (gated_chi2_bounds(6, len(k), gate_probability=0.999) for k in kept))]
+        assert np.mean(inside) == pytest.approx(0.95, abs=0.03)
+        plain = [lo <= m <= hi for m, (lo, hi) in zip(means, (chi2_bounds(6, len(k)) for k in kept))]
+        assert np.mean(plain) < np.mean(inside) - 0.04  # measured 0.885 against 0.95 (400 trials)
+
+    def test_bad_arguments(self):
+        with pytest.raises(InputError, match="gated_chi2_bounds"):
+            gated_chi2_bounds(6, 10, gate_probability=1.5)
 
 
 class TestPoseError:
@@ -153,6 +178,12 @@ class TestAneesOverRuns:
         pooled = [chi2_bounds(1, t.size) for t in trials]
         rejected = np.mean([not lo <= t.mean() <= hi for t, (lo, hi) in zip(trials, pooled)])
         assert rejected > 0.4  # a correct filter; the pooled interval is wrong for it
+
+    def test_reports_the_side_of_the_misses(self):
+        rng = np.random.default_rng(8)
+        r = anees_over_runs(3.0 * rng.chisquare(3, (10, 500)), 3)  # overconfident by 3: misses above
+        assert r["fraction_above"] > 0.9 and r["fraction_below"] == 0.0
+        assert r["fraction_inside"] + r["fraction_above"] + r["fraction_below"] == pytest.approx(1.0)
 
     def test_an_overconfident_filter_is_caught(self):
         rng = np.random.default_rng(12)

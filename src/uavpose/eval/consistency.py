@@ -7,6 +7,7 @@ Error-state order ``[δp, δθ, δv, δb_a, δb_g]`` (``eskf.Idx``), so a 6x6 po
 
 NEES ``εᵀ P⁻¹ ε`` of a consistent filter is χ²(d); its average over N independent samples or runs
 lies in :func:`chi2_bounds` with the stated probability (Bar-Shalom, Li, Kirubarajan 2001, 5.4).
+The NIS of the updates a χ² gate accepted is a χ²(d) cut at the gate: :func:`gated_chi2_bounds`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.stats import chi2, gamma
 
 from ..errors import InputError
 from .trajectory import quats_mul
@@ -110,6 +111,27 @@ def chi2_bounds(dof: int, n_runs: int, prob: float = 0.95) -> tuple[float, float
     return float(lo), float(hi)
 
 
+def gated_chi2_bounds(dof: int, n: int, prob: float = 0.95, gate_probability: float | None = None) -> tuple[float, float]:
+    """Two-sided ``prob`` interval of the average of ``n`` χ²(dof) values that passed a χ² gate
+    of probability ``gate_probability`` (the values cut at its quantile; None: no gate, exactly
+    :func:`chi2_bounds`). The sum of n cut values is taken as the gamma of the same mean and
+    variance, which is the χ²(n dof) itself without a gate.
+
+    Why: a consistent filter's accepted NIS averages below dof (6-dof VO at a 0.999 gate: 5.981),
+    and over 29,000 updates the ungated interval [5.96, 6.04] is nearly missed by it."""
+    if gate_probability is None:
+        return chi2_bounds(dof, n, prob)
+    if dof < 1 or n < 1 or not 0.0 < prob < 1.0 or not 0.0 < gate_probability < 1.0:
+        raise InputError(f"gated_chi2_bounds: need dof >= 1, n >= 1, 0 < prob, gate < 1 (got {dof}, {n}, {prob}, {gate_probability})")
+    c = chi2.ppf(gate_probability, dof)
+    m1 = dof * chi2.cdf(c, dof + 2) / gate_probability
+    m2 = dof * (dof + 2) * chi2.cdf(c, dof + 4) / gate_probability
+    var = m2 - m1 * m1
+    shape, scale = n * m1 * m1 / var, var / m1
+    lo, hi = gamma.ppf([(1.0 - prob) / 2.0, (1.0 + prob) / 2.0], shape, scale=scale) / n
+    return float(lo), float(hi)
+
+
 def nees_summary(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
     """Average NEES, its ``prob`` bounds for that many samples, and the fraction of samples inside
     the single-sample bounds (expected ≈ prob for a consistent filter)."""
@@ -130,8 +152,8 @@ def nees_summary(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
 
 
 def anees_over_runs(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
-    """Bar-Shalom's N-run check: ``values`` (N runs, K times) of NEES, NaN where a run has no
-    sample. At each time the average over the runs there should lie in the two-sided ``prob``
+    """Bar-Shalom's N-run check: ``values`` (N runs, K times) of NEES (or NIS), NaN where a run
+    has no sample. At each time the average over the runs there should lie in the two-sided ``prob``
     interval of a chi-square(dof N)/N; a consistent filter has about ``prob`` of the times inside.
 
     Why per time and not one pooled mean: a run's errors are correlated in time, so its NEES
@@ -157,6 +179,8 @@ def anees_over_runs(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
         "anees": a,
         "bounds_full": list(chi2_bounds(dof, runs, prob)),  # the interval where all runs have a sample
         "fraction_inside": float(np.mean((a >= lo) & (a <= hi))),
+        "fraction_below": float(np.mean(a < lo)),
+        "fraction_above": float(np.mean(a > hi)),
         "mean": float(np.mean(a)),
     }
 
@@ -171,8 +195,9 @@ def _record_dof(rec: Any) -> int:
     return int(dof)
 
 
-def nis_summary(records: Iterable[Any], prob: float = 0.95) -> dict[str, dict]:
-    """Per measurement type: counts, accepted/gated, mean NIS of accepted updates and its bounds.
+def nis_summary(records: Iterable[Any], prob: float = 0.95, gate_probability: float | None = None) -> dict[str, dict]:
+    """Per measurement type: counts, accepted/gated, mean NIS of accepted updates and its bounds
+    (:func:`gated_chi2_bounds`: those of a χ² cut at the filter's gate when it is given).
 
     Records are dicts or objects with ``type`` (or ``kind``), ``nis``, ``accepted``, and ``dof``
     (or ``r``); ``t``/``t_s``, ``S`` are not needed. Types with several dofs are split by dof.
@@ -192,7 +217,8 @@ def nis_summary(records: Iterable[Any], prob: float = 0.95) -> dict[str, dict]:
         dof = max(dofs)
         row: dict = {"dof": dof, "n": len(rows), "accepted": int(acc.sum()), "gated": int((~acc).sum())}
         if acc.any() and len(dofs) == 1:
-            row |= {"mean_nis": float(np.mean(nis_all[acc])), "bounds": list(chi2_bounds(dof, int(acc.sum()), prob))}
+            row |= {"mean_nis": float(np.mean(nis_all[acc])),
+                    "bounds": list(gated_chi2_bounds(dof, int(acc.sum()), prob, gate_probability))}
             row["mean_inside"] = bool(row["bounds"][0] <= row["mean_nis"] <= row["bounds"][1])
         out[kind] = row
     return out

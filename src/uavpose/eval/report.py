@@ -165,12 +165,12 @@ def _innovation_sections(run_dir: Path, gate_probability: float) -> list[dict]:
     else:
         records = [{"type": k, "nis": n, "dof": d, "accepted": a > 0.5}
                    for k, n, d, a in zip(innov["type"], innov["nis"], innov["dof"], innov["accepted"])]
-        summary = nis_summary(records)
+        summary = nis_summary(records, gate_probability=gate_probability)
         rows = [[k, v["dof"], v["n"], v["accepted"], v["gated"], f"{v.get('mean_nis', float('nan')):.3f}",
                  "–" if "bounds" not in v else f"[{v['bounds'][0]:.3f}, {v['bounds'][1]:.3f}]"] for k, v in summary.items()]
         nis_sec = _section("innovations", "Innovations and NIS",
                            images=[plots.png_base64(plots.nis_figure(innov, gate_probability))],
-                           tables=[{"head": ["type", "dof", "updates", "accepted", "gated", "mean NIS (accepted)", "95% bounds"], "rows": rows}],
+                           tables=[{"head": ["type", "dof", "updates", "accepted", "gated", "mean NIS (accepted)", "95% bounds (χ² cut at the gate)"], "rows": rows}],
                            note=f"Gate lines at χ²(dof) quantile {gate_probability}.")
     if innov is None and counts is None:
         return [nis_sec, _section("streams", "What each stream contributed", available=False,
