@@ -183,6 +183,7 @@ class CameraModel:
     distortion_model: str = "radtan"
     distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
 
+    @property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 

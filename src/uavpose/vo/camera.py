@@ -22,35 +22,33 @@ _ALIASES = {"radial-tangential": "radtan", "radtan": "radtan", "plumb_bob": "rad
 
 
 @dataclass(frozen=True)
-class Camera:
-    """Intrinsics ``fx fy cx cy`` [px], image size [px] and a distortion model with its coefficients."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    model: str = "radtan"
-    coeffs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+class Camera(CameraModel):
+    """:class:`~uavpose.dataset.CameraModel` (its fields, in its order) with the distortion model's
+    name checked and normalized (``radial-tangential``/``plumb_bob`` -> ``radtan``, ``fisheye`` ->
+    ``equidistant``), four coefficients, and the projections the VO uses."""
 
     def __post_init__(self) -> None:
-        model = _ALIASES.get(self.model.lower())
+        model = _ALIASES.get(self.distortion_model.lower())
         if model is None:
-            raise InputError(f"camera.distortion_model: unknown model {self.model!r} (want one of {_MODELS})")
-        object.__setattr__(self, "model", model)
-        c = tuple(float(v) for v in self.coeffs) + (0.0,) * (4 - len(self.coeffs))
+            raise InputError(f"camera.distortion_model: unknown model {self.distortion_model!r} (want one of {_MODELS})")
+        object.__setattr__(self, "distortion_model", model)
+        c = tuple(float(v) for v in self.distortion) + (0.0,) * (4 - len(self.distortion))
         if len(c) > 4 and any(c[4:]):
-            raise InputError(f"camera.distortion: expected 4 coefficients, got {len(self.coeffs)}")
-        object.__setattr__(self, "coeffs", c[:4])
+            raise InputError(f"camera.distortion: expected 4 coefficients, got {len(self.distortion)}")
+        object.__setattr__(self, "distortion", c[:4])
 
     @classmethod
     def from_model(cls, m: CameraModel) -> "Camera":
         return cls(m.width, m.height, m.fx, m.fy, m.cx, m.cy, m.distortion_model, tuple(m.distortion))
 
     @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+    def model(self) -> str:
+        """The distortion model's normalized name."""
+        return self.distortion_model
+
+    @property
+    def coeffs(self) -> tuple[float, float, float, float]:
+        return self.distortion  # type: ignore[return-value]
 
     @property
     def is_distorted(self) -> bool:
