@@ -103,6 +103,22 @@ def cmd_vo(args: argparse.Namespace) -> int:
     return 0
 
 
+def camera_extrinsic(path: str) -> "np.ndarray":
+    """``T_BC`` from a Kalibr camchain yaml (its cam0) or an ASL folder's ``cam0/sensor.yaml``."""
+    from .io.kalibr import read_kalibr_camchain
+    from .run import read_calibration
+
+    p = Path(path)
+    if p.is_dir():
+        calib = read_calibration(p)
+        if calib.camera is None:
+            raise UavposeError(f"{p}: no cam0/sensor.yaml, so no camera extrinsic")
+        return calib.T_BC
+    if not p.is_file():
+        raise UavposeError(f"{p}: no such file or folder")
+    return read_kalibr_camchain(p).T_BC
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
@@ -111,7 +127,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     if args.labels and len(args.labels) != len(args.est):
         raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
-    result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset)
+    T_BC = None if args.camera is None else camera_extrinsic(args.camera)
+    result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
+                     T_BC=T_BC)
     print(format_comparison(result))
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=2))
@@ -228,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--max-gap", type=float, default=0.01, help="association: largest time gap [s]")
     e.add_argument("--offset", type=float, default=0.0, help="association: time offset added to the estimate [s]")
     e.add_argument("--json", help="also write the result as JSON")
+    e.add_argument("--camera", metavar="CALIB", help="the estimates are camera poses (a VO's output): the ground truth "
+                   "is moved to the camera by T_BC from CALIB (Kalibr camchain yaml, or an ASL folder with cam0/sensor.yaml)")
     e.set_defaults(func=cmd_eval)
     r = sub.add_parser("report", help="write RUN_DIR/report.html from a run folder")
     r.add_argument("run_dir")

@@ -12,6 +12,7 @@ from uavpose.errors import InputError
 from uavpose.eval.alignment import Alignment
 from uavpose.eval.compare import compare, format_comparison
 from uavpose.eval.trajectory import Trajectory
+from scipy.spatial.transform import Rotation
 
 
 def test_synthetic_offsets_vanish_after_se3_but_not_without_alignment():
@@ -49,3 +50,74 @@ def test_peer_files_by_path():
     ates = [r["ate"]["trans"]["rmse"] for r in res["rows"]]
     assert scales == pytest.approx([1.004, 0.987], abs=0.0006)
     assert ates == pytest.approx([0.087, 0.123], abs=0.0006)
+
+
+# ---------------------------------------------------------------- camera poses against body truth
+
+T_BC_FORWARD = np.array([[0.0, -0.34202014, 0.93969262, 0.1],  # the paper-outdoor camera: forward, 20 deg down
+                         [-1.0, 0.0, 0.0, 0.0],
+                         [0.0, -0.93969262, -0.34202014, -0.03],
+                         [0.0, 0.0, 0.0, 1.0]])
+
+
+def test_camera_poses_are_compared_with_the_truth_moved_to_the_camera():
+    from uavpose.eval.compare import camera_trajectory
+
+    gt = synthetic_trajectory(seed=3)
+    cam = camera_trajectory(gt, T_BC_FORWARD)
+    # a VO's output: camera poses in its own frame and units (scale 1/5, rotated, shifted)
+    vo = Alignment("vo", Rotation.from_rotvec([0.1, -0.2, 0.7]).as_matrix(), np.array([2.0, -1.0, 0.5]), 0.2).apply(cam)
+    res = compare([vo], gt, align="sim3", T_BC=T_BC_FORWARD)
+    assert res["frame"] == "camera"
+    assert res["rows"][0]["ate"]["trans"]["rmse"] < 1e-9
+    assert res["rows"][0]["ate"]["rot_deg"]["rmse"] < 1e-6
+    assert res["rows"][0]["alignment"]["s"] == pytest.approx(5.0)
+    # compared as body poses, the lever arm turning with the body and the camera's rotation stay
+    plain = compare([vo], gt, align="sim3")
+    assert plain["frame"] == "body" and plain["rows"][0]["ate"]["rot_deg"]["rmse"] > 10.0
+
+
+@pytest.mark.data
+def test_orbslam2_camera_poses_against_euroc_body_truth():
+    """ORB-SLAM2 outputs cam0 poses (data README); moved to cam0 by its sensor.yaml, the truth
+    matches them far better: measured ATE 0.087 -> 0.033 m, rotation 85 -> 5.9 deg (sim3)."""
+    from eval_helpers import EUROC
+
+    from uavpose.cli import camera_extrinsic
+
+    est = peer_path("orbslam2_stereo.tum")
+    if not (EUROC / "mav0" / "cam0" / "sensor.yaml").exists():
+        pytest.skip(f"real data absent: {EUROC / 'mav0' / 'cam0' / 'sensor.yaml'}")
+    body = compare([est], GT_PATH, align="sim3")["rows"][0]["ate"]
+    cam = compare([est], GT_PATH, align="sim3", T_BC=camera_extrinsic(str(EUROC / "mav0")))["rows"][0]["ate"]
+    assert cam["trans"]["rmse"] < 0.5 * body["trans"]["rmse"]
+    assert cam["rot_deg"]["rmse"] < 10.0 < 80.0 < body["rot_deg"]["rmse"]
+
+
+def test_camera_trajectory_needs_a_4x4():
+    from uavpose.eval.compare import camera_trajectory
+
+    with pytest.raises(InputError, match="T_BC"):
+        camera_trajectory(synthetic_trajectory(seed=3), np.eye(3))
+
+
+def test_cli_eval_with_a_kalibr_camchain(tmp_path, capsys):
+    from uavpose.cli import main
+    from uavpose.dataset import CameraModel
+    from uavpose.eval.compare import camera_trajectory
+    from uavpose.io.kalibr import write_kalibr_camchain
+    from uavpose.io.trajectory import Trajectory as IoTrajectory, write_tum
+
+    gt = synthetic_trajectory(seed=4)
+    cam = camera_trajectory(gt, T_BC_FORWARD)
+    write_tum(IoTrajectory(gt.t_s, gt.p, gt.q_wxyz, 0), tmp_path / "gt.tum")
+    write_tum(IoTrajectory(cam.t_s, cam.p, cam.q_wxyz, 0), tmp_path / "vo.tum")
+    write_kalibr_camchain(CameraModel(752, 480, 458.0, 457.0, 367.0, 248.0), T_BC_FORWARD, tmp_path / "camchain.yaml")
+    args = ["eval", str(tmp_path / "vo.tum"), "--gt", str(tmp_path / "gt.tum"), "--json", str(tmp_path / "r.json")]
+    assert main(args + ["--camera", str(tmp_path / "camchain.yaml")]) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert r["frame"] == "camera" and r["rows"][0]["ate"]["trans"]["rmse"] < 1e-6
+    capsys.readouterr()
+    assert main(args + ["--camera", str(tmp_path / "missing.yaml")]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.yaml" in err[0] and "Traceback" not in err[0]

@@ -11,18 +11,31 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import InputError
+from ..geometry import quats_to_rots, rot_to_quat
 from .alignment import align as align_fn
 from .association import associate_trajectories
 from .metrics import ate, rpe
 from .table2 import format_table2, paired_blocks
-from .trajectory import Trajectory, as_trajectory, load_trajectory
+from .trajectory import Trajectory, as_trajectory, load_trajectory, quats_mul
 
 
 def _load(item: Any) -> tuple[Trajectory, str | None]:
     if isinstance(item, (str, Path)):
         return load_trajectory(item), Path(item).stem
     return as_trajectory(item), None
+
+
+def camera_trajectory(body: Trajectory, T_BC: np.ndarray) -> Trajectory:
+    """The camera's poses ``T_WC = T_WB T_BC`` from body poses (``T_BC``: the camera in the body)."""
+    T_BC = np.asarray(T_BC, dtype=float)
+    if T_BC.shape != (4, 4) or not np.isfinite(T_BC).all():
+        raise InputError(f"T_BC: expected a finite 4x4 matrix, got shape {T_BC.shape}")
+    p = body.p + np.einsum("nij,j->ni", quats_to_rots(body.q_wxyz), T_BC[:3, 3])
+    q = quats_mul(body.q_wxyz, np.broadcast_to(rot_to_quat(T_BC[:3, :3]), body.q_wxyz.shape))
+    return Trajectory(body.t_s, p, q)
 
 
 def compare(
@@ -34,8 +47,14 @@ def compare(
     offset_s: float = 0.0,
     rpe_delta: float = 1.0,
     rpe_unit: str = "s",
+    T_BC: np.ndarray | None = None,
 ) -> dict:
     """One JSON-ready table: ``{"align", "max_gap_s", "rpe_delta", "rpe_unit", "rows": [...]}``.
+
+    ``T_BC`` (the camera in the body): the estimates are camera poses (a VO's or SLAM's output)
+    and the ground truth, body poses, is moved to the camera first (:func:`camera_trajectory`),
+    so both sides are the camera's; exact in metres whatever the estimate's scale, which the
+    alignment (``sim3``) then finds. Errors are then the camera's, in its frame.
 
     Each row: ``label``, ``n_poses``, ``n_matched``, ``alignment`` (R, t, s), ``ate`` (trans [m],
     rot_deg), ``rpe`` (trans [m], rot_deg; pairs ``rpe_delta`` ``rpe_unit`` apart, from the
@@ -46,6 +65,8 @@ def compare(
     if labels is not None and len(labels) != len(est_paths_or_trajs):
         raise InputError(f"compare: {len(labels)} labels for {len(est_paths_or_trajs)} estimates")
     gt_traj, _ = _load(gt)
+    if T_BC is not None:
+        gt_traj = camera_trajectory(gt_traj, T_BC)
     rows = []
     for k, item in enumerate(est_paths_or_trajs):
         est, stem = _load(item)
@@ -63,7 +84,8 @@ def compare(
                 "table2": paired_blocks(aligned, gt_a),
             }
         )
-    return {"align": align, "max_gap_s": max_gap_s, "rpe_delta": rpe_delta, "rpe_unit": rpe_unit, "rows": rows}
+    return {"align": align, "max_gap_s": max_gap_s, "rpe_delta": rpe_delta, "rpe_unit": rpe_unit,
+            "frame": "body" if T_BC is None else "camera", "rows": rows}
 
 
 def format_comparison(result: dict, paper: dict | None = None) -> str:
