@@ -7,8 +7,12 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import ConfigError, UavposeError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def _seeds(args: argparse.Namespace) -> list[int]:
@@ -103,7 +107,7 @@ def cmd_vo(args: argparse.Namespace) -> int:
     return 0
 
 
-def camera_extrinsic(path: str) -> "np.ndarray":
+def camera_extrinsic(path: str) -> np.ndarray:
     """``T_BC`` from a Kalibr camchain yaml (its cam0) or an ASL folder's ``cam0/sensor.yaml``."""
     from .io.kalibr import read_kalibr_camchain
     from .run import read_calibration
