@@ -79,19 +79,28 @@ def test_camera_poses_are_compared_with_the_truth_moved_to_the_camera():
 
 @pytest.mark.data
 def test_orbslam2_camera_poses_against_euroc_body_truth():
-    """ORB-SLAM2 outputs cam0 poses (data README); moved to cam0 by its sensor.yaml, the truth
-    matches them far better: measured ATE 0.087 -> 0.033 m, rotation 85 -> 5.9 deg (sim3)."""
+    """ORB-SLAM2 outputs cam0 poses (data README); with the truth moved to cam0 by its
+    sensor.yaml, stereo ORB-SLAM2 on V1_01 is what it should be against OpenVINS's vicon2gt truth
+    (measured ATE 1.05 cm, rotation 0.54 deg, Sim(3)). As body poses: ATE 0.087 m, rotation 85
+    deg against EuRoC's original truth, whose own orientation is off by some degrees (OpenVINS's
+    note in the data README; 5.9 deg with --camera)."""
     from eval_helpers import EUROC
 
     from uavpose.cli import camera_extrinsic
 
     est = peer_path("orbslam2_stereo.tum")
-    if not (EUROC / "mav0" / "cam0" / "sensor.yaml").exists():
-        pytest.skip(f"real data absent: {EUROC / 'mav0' / 'cam0' / 'sensor.yaml'}")
+    vicon2gt = EUROC / "groundtruth_alternatives" / "openvins_vicon2gt_V1_01_easy.csv"
+    for need in (EUROC / "mav0" / "cam0" / "sensor.yaml", vicon2gt):
+        if not need.exists():
+            pytest.skip(f"real data absent: {need}")
+    T_BC = camera_extrinsic(str(EUROC / "mav0"))
     body = compare([est], GT_PATH, align="sim3")["rows"][0]["ate"]
-    cam = compare([est], GT_PATH, align="sim3", T_BC=camera_extrinsic(str(EUROC / "mav0")))["rows"][0]["ate"]
+    cam = compare([est], GT_PATH, align="sim3", T_BC=T_BC)["rows"][0]["ate"]
     assert cam["trans"]["rmse"] < 0.5 * body["trans"]["rmse"]
     assert cam["rot_deg"]["rmse"] < 10.0 < 80.0 < body["rot_deg"]["rmse"]
+    best = compare([est], vicon2gt, align="sim3", T_BC=T_BC, max_gap_s=0.03)["rows"][0]
+    assert best["n_matched"] > 2500
+    assert best["ate"]["trans"]["rmse"] < 0.02 and best["ate"]["rot_deg"]["rmse"] < 1.0
 
 
 def test_camera_trajectory_needs_a_4x4():
