@@ -153,7 +153,7 @@ def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
         assert map_seeds10["fused"][ax]["rmse"] <= FUSED_BOUND[ax], ax
 
 
-def test_the_vo_nis_shortfall_is_the_along_track_direction():
+def test_the_vo_nis_shortfall_is_the_along_track_direction(monkeypatch):
     """Issue 4, the diagnosis of the VO NIS on the map model (5.82 pooled, bounds 5.94-6.02, and
     ~0.9 % of the VO updates gated where a Gaussian gives 0.1 %): the along-track error lies along
     the TRUE direction of travel, which the filter knows to about a degree; its leak across the
@@ -167,25 +167,21 @@ def test_the_vo_nis_shortfall_is_the_along_track_direction():
 
     cfg = map_demo_config()
     per_seed = []
-    mp = pytest.MonkeyPatch()
-    try:
-        for seed in range(10):
-            ds = simulate(cfg.scenario, seed, cfg.sim)
-            tr, R_WV_true = ds.truth, np.asarray(ds.meta["T_WV_truth"])[:3, :3]
+    for seed in range(10):
+        ds = simulate(cfg.scenario, seed, cfg.sim)
+        tr, R_WV_true = ds.truth, np.asarray(ds.meta["T_WV_truth"])[:3, :3]
 
-            def told(self, tr=tr, R_WV_true=R_WV_true):
-                i = min(int(np.searchsorted(tr.t_s, self.kf.t_s - 1e-9)), len(tr.t_s) - 1)
-                v_h = np.array([tr.v_WB[i, 0], tr.v_WB[i, 1], 0.0])
-                speed = float(np.linalg.norm(v_h))
-                if speed <= 1e-6:
-                    return None
-                u = self.kf.aug_x["theta_WV"] @ R_WV_true.T @ v_h / speed  # as the filter maps V to W
-                return u, speed, np.zeros(self.kf.P.shape[0])
+        def told(self, tr=tr, R_WV_true=R_WV_true):
+            i = min(int(np.searchsorted(tr.t_s, self.kf.t_s - 1e-9)), len(tr.t_s) - 1)
+            v_h = np.array([tr.v_WB[i, 0], tr.v_WB[i, 1], 0.0])
+            speed = float(np.linalg.norm(v_h))
+            if speed <= 1e-6:
+                return None
+            u = self.kf.aug_x["theta_WV"] @ R_WV_true.T @ v_h / speed  # as the filter maps V to W
+            return u, speed, np.zeros(self.kf.P.shape[0])
 
-            mp.setattr(Estimator, "_along_track_direction", told)
-            per_seed.append(consistency(ds, run_pipeline(ds, cfg.estimator)))
-    finally:
-        mp.undo()
+        monkeypatch.setattr(Estimator, "_along_track_direction", told)
+        per_seed.append(consistency(ds, run_pipeline(ds, cfg.estimator)))
     vo = consistency_over_seeds(per_seed, gate_probability=cfg.estimator.filter.gate_probability)["nis"]["visual_pose"]
     assert vo["mean_inside"], vo
     assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo

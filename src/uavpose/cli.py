@@ -7,12 +7,8 @@ import argparse
 import logging
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from .errors import ConfigError, UavposeError
-
-if TYPE_CHECKING:
-    import numpy as np
 
 
 def _seeds(args: argparse.Namespace) -> list[int]:
@@ -107,31 +103,16 @@ def cmd_vo(args: argparse.Namespace) -> int:
     return 0
 
 
-def camera_extrinsic(path: str) -> np.ndarray:
-    """``T_BC`` from a Kalibr camchain yaml (its cam0) or an ASL folder's ``cam0/sensor.yaml``."""
-    from .io.kalibr import read_kalibr_camchain
-    from .run import read_calibration
-
-    p = Path(path)
-    if p.is_dir():
-        calib = read_calibration(p)
-        if calib.camera is None:
-            raise UavposeError(f"{p}: no cam0/sensor.yaml, so no camera extrinsic")
-        return calib.T_BC
-    if not p.is_file():
-        raise UavposeError(f"{p}: no such file or folder")
-    return read_kalibr_camchain(p).T_BC
-
-
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
     from .eval.compare import compare, format_comparison
     from .io.atomic import atomic_write_text
+    from .run import read_camera_extrinsic
 
     if args.labels and len(args.labels) != len(args.est):
         raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
-    T_BC = None if args.camera is None else camera_extrinsic(args.camera)
+    T_BC = None if args.camera is None else read_camera_extrinsic(args.camera)
     result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
                      T_BC=T_BC)
     print(format_comparison(result))

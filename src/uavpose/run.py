@@ -65,6 +65,21 @@ def read_calibration(path: str | Path) -> Calibration:
     return read_asl(path, images=False, require_imu=False).calib
 
 
+def read_camera_extrinsic(path: str | Path) -> np.ndarray:
+    """``T_BC`` from a Kalibr camchain yaml (its cam0) or an ASL folder's ``cam0/sensor.yaml``."""
+    from .io.kalibr import read_kalibr_camchain
+
+    p = Path(path)
+    if p.is_dir():
+        calib = read_calibration(p)
+        if calib.camera is None:
+            raise InputError(f"{p}: no cam0/sensor.yaml, so no camera extrinsic")
+        return calib.T_BC
+    if not p.is_file():
+        raise InputError(f"{p}: no such file or folder")
+    return read_kalibr_camchain(p).T_BC
+
+
 def read_input(input_path: str | Path, calib: Calibration | None) -> Dataset:
     """The recording; ``calib`` (when given) replaces what the recording carries."""
     from .io import dataset_format

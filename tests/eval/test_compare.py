@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 from eval_helpers import GT_PATH, peer_path, synthetic_trajectory
+from scipy.spatial.transform import Rotation
 
 from uavpose.errors import InputError
 from uavpose.eval.alignment import Alignment
 from uavpose.eval.compare import compare, format_comparison
 from uavpose.eval.trajectory import Trajectory
-from scipy.spatial.transform import Rotation
 
 
 def test_synthetic_offsets_vanish_after_se3_but_not_without_alignment():
@@ -86,14 +86,14 @@ def test_orbslam2_camera_poses_against_euroc_body_truth():
     note in the data README; 5.9 deg with --camera)."""
     from eval_helpers import EUROC
 
-    from uavpose.cli import camera_extrinsic
+    from uavpose.run import read_camera_extrinsic
 
     est = peer_path("orbslam2_stereo.tum")
     vicon2gt = EUROC / "groundtruth_alternatives" / "openvins_vicon2gt_V1_01_easy.csv"
     for need in (EUROC / "mav0" / "cam0" / "sensor.yaml", vicon2gt):
         if not need.exists():
             pytest.skip(f"real data absent: {need}")
-    T_BC = camera_extrinsic(str(EUROC / "mav0"))
+    T_BC = read_camera_extrinsic(EUROC / "mav0")
     body = compare([est], GT_PATH, align="sim3")["rows"][0]["ate"]
     cam = compare([est], GT_PATH, align="sim3", T_BC=T_BC)["rows"][0]["ate"]
     assert cam["trans"]["rmse"] < 0.5 * body["trans"]["rmse"]
