@@ -121,6 +121,11 @@ class VisionConfig:
     vo_white_theta_C_rad: tuple[float, float, float] = (0.0620, 0.0567, 0.0473)  # 3.55, 3.25, 2.71 deg
     vo_track_white_m: float = 0.78  # white along-track error at >= vo_track_ref_speed_m_s [m]
     vo_track_ref_speed_m_s: float = 1.5  # [m/s]
+    # > 0: the along-track error is a state, a Gauss-Markov process in the horizontal distance
+    # travelled with this correlation length, vo_track_white_m its stationary level, driven along
+    # the direction of travel (sim VoSimConfig.pos_track_length_m); 0: white, as above [m]
+    vo_track_length_m: float = 0.0
+    vo_track_order: int = 2  # its Gauss-Markov order [-]
     # The VO's scale drift: a random walk of the relative scale of each increment (so the error
     # it builds up is the sum of the increments' errors, as a VO's; not one lambda of the whole path).
     scale_rw_sqrt_s: float = 0.0006  # [1/sqrt(s)]

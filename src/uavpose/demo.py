@@ -22,7 +22,7 @@ from .io.atomic import atomic_write_text
 from .io.trajectory import Trajectory as IoTrajectory, write_tum
 from .pipeline import RunResult, run_pipeline
 from .run_output import write_innovations, write_scale, write_states
-from .sim.config import RangeSimConfig, SimConfig
+from .sim.config import TRACK_LENGTH_M, RangeSimConfig, SimConfig
 from .sim.scenarios import default_config, simulate
 from .vo_loop import FrontendConfig, frontend_dataset, frontend_metrics
 
@@ -66,14 +66,17 @@ def frontend_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
 
 
 def map_demo_config(scenario: str = "paper-outdoor") -> DemoConfig:
-    """The demo with the VO's slow error built up in the map (sim ``slow_error_frame`` "map")
-    and the filter told so (``vo_slow_frame`` "map", the emulator's sizes, its 5-15 mm white
-    error): the matched model of the consistency check (issue 4)."""
+    """The demo with the VO's errors as a VO's map carries them, and the filter told so: the
+    matched model of the consistency check (issue 4). The slow error builds up in the map (sim
+    ``slow_error_frame`` "map"; filter ``vo_slow_frame`` "map", the emulator's sizes, its
+    5-15 mm white error); the along-track error is smooth, a Gauss-Markov process over
+    ``TRACK_LENGTH_M`` of forward travel (sim ``pos_track_length_m``), a state of the filter
+    (``vo_track_length_m``), not white noise along a direction the filter knows only to a degree."""
     sim = default_config(scenario)
-    sim = dataclasses.replace(sim, vo=dataclasses.replace(sim.vo, slow_error_frame="map"))
+    sim = dataclasses.replace(sim, vo=dataclasses.replace(sim.vo, slow_error_frame="map", pos_track_length_m=TRACK_LENGTH_M))
     est = DemoConfig().estimator
     vision = dataclasses.replace(est.vision, vo_slow_frame="map", vo_slow_sigma_C_m=sim.vo.pos_slow_map_C_m,
-                                 vo_white_p_C_m=sim.vo.pos_white_C_m)
+                                 vo_white_p_C_m=sim.vo.pos_white_C_m, vo_track_length_m=sim.vo.pos_track_length_m)
     return DemoConfig(scenario=scenario, sim=sim, estimator=dataclasses.replace(est, vision=vision))
 
 

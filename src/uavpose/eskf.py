@@ -211,7 +211,7 @@ class Eskf:
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
         self._aug_q = np.zeros(0)  # random-walk PSD per augmented component (per second)
-        self._aug_markov: dict[str, tuple[int, np.ndarray, float]] = {}  # name -> (order, sigma, length_m)
+        self._aug_markov: dict[str, tuple[int, np.ndarray, float, bool]] = {}  # name -> (order, sigma, length_m, horizontal)
         self._aug_path: dict[str, float] = {}  # name -> PSD of l for the path-scale blocks [psi (3), l]
         self._aug_frame: dict[str, np.ndarray] = {}  # name -> 3x3 frame of a Gauss-Markov block's noise
 
@@ -228,7 +228,8 @@ class Eskf:
         raise KeyError(name)
 
     def augment(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, q_psd: float | np.ndarray = 0.0,
-                markov: tuple[np.ndarray, float] | None = None, markov_order: int = 1, path_scale: bool = False) -> None:
+                markov: tuple[np.ndarray, float] | None = None, markov_order: int = 1, path_scale: bool = False,
+                markov_horizontal: bool = False) -> None:
         """Append a block ``e = J dx + w`` (``w`` independent, covariance ``P_own``) to the error
         state: ``P <- [[P, P J^T], [J P, J P J^T + P_own]]``. ``kind`` "vec" (added on injection)
         or "rot" (a 3x3 rotation, ``R <- R Exp(e)``). It then follows a random walk of PSD ``q_psd``
@@ -237,7 +238,8 @@ class Eskf:
         by ``a = exp(-s / length_m)`` and gains ``sigma^2 (1 - a^2)`` of variance (a VO error that
         grows as the camera moves and holds while it hovers). ``markov_order=2``: the critically
         damped second-order process (smooth, as a VO's drift), the block ``[e, de/ds]`` of twice
-        the size of ``sigma``. ``path_scale=True``: a block ``[psi (3), l]`` where ``l`` is a relative
+        the size of ``sigma``. ``markov_horizontal=True``: in the horizontal distance (W's x-y)
+        instead, a process that grows with forward travel only. ``path_scale=True``: a block ``[psi (3), l]`` where ``l`` is a relative
         error of every step of the path (a VO's scale drift: a random walk of PSD ``q_psd``) and
         ``psi`` the displacement error it has built up, ``psi <- psi + l dp`` over each step ``dp``
         of the body in W (``p' = sum (1 + l_k) dp_k``: the scale of each increment, not of the
@@ -258,7 +260,7 @@ class Eskf:
             if k == 0 or k * markov_order != size or sigma.size not in (1, k) or not float(markov[1]) > 0.0:
                 raise FilterError(f"state.{name}: a Gauss-Markov block of order {markov_order} needs {markov_order} x {sigma.size} "
                                   f"values and a positive length, got {size} values")
-            gm = (markov_order, np.broadcast_to(sigma, (k,)).copy(), float(markov[1]))
+            gm = (markov_order, np.broadcast_to(sigma, (k,)).copy(), float(markov[1]), bool(markov_horizontal))
         if path_scale and (size != 4 or kind != "vec" or markov is not None or np.size(q_psd) != 1):
             raise FilterError(f"state.{name}: a path-scale block is a vector [psi (3), l] with one PSD, got {size} values")
         PJ = self.P @ J.T
@@ -275,13 +277,15 @@ class Eskf:
             self._aug_markov[name] = gm
 
     def set_markov_frame(self, name: str, M: np.ndarray) -> None:
-        """The Gauss-Markov block ``name`` (3 components per order) is driven along the axes of
+        """The Gauss-Markov block ``name`` (k components per order, M k x k) is driven along the axes of
         the rotation ``M`` from now on: ``sigma`` is per axis of M, the state in the block's own
         frame (a VO's error made along the camera's axes, kept in the map's). Its transition
-        commutes with M, so only the noise turns."""
-        if name not in self._aug_markov or self._aug_markov[name][1].size != 3:
-            raise FilterError(f"state.{name}: not a Gauss-Markov block of 3 components")
-        self._aug_frame[name] = np.asarray(M, dtype=float)
+        commutes with M, so only the noise turns: ``Q <- M Q M^T``. M may also shape the noise
+        (columns of other lengths than one, or zero)."""
+        M = np.asarray(M, dtype=float)
+        if name not in self._aug_markov or M.shape != (self._aug_markov[name][1].size,) * 2:
+            raise FilterError(f"state.{name}: not a Gauss-Markov block of {len(M)} components")
+        self._aug_frame[name] = M
 
     def drop_augmented(self) -> None:
         """Marginalize every augmented state out (a new VO map: DESIGN.md 7)."""
@@ -289,16 +293,17 @@ class Eskf:
         self.aug, self.aug_x, self._aug_q = [], {}, np.zeros(0)
         self._aug_markov, self._aug_path, self._aug_frame = {}, {}, {}
 
-    def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float, disp_W: np.ndarray | None = None) -> np.ndarray:
-        """The augmented states over ``dt_s`` seconds, ``dist_m`` metres travelled and the body's
-        displacement ``disp_W``: random walks gain ``q dt``; a Gauss-Markov block moves by its
+    def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float, disp_W: np.ndarray | None = None,
+                           dist_h_m: float = 0.0) -> np.ndarray:
+        """The augmented states over ``dt_s`` seconds, ``dist_m`` metres travelled (``dist_h_m`` of
+        them horizontally) and the body's displacement ``disp_W``: random walks gain ``q dt``; a Gauss-Markov block moves by its
         transition ``A(s)`` (nominal and covariance) and gains ``P_inf - A P_inf A^T`` (exact for a
         stationary process; composes over batches); a path-scale block moves by
         ``psi <- psi + l dp`` and gains the integrated walk's ``q [[dp dp^T dt/3, dp dt/2], [., dt]]``.
         ``P``'s core-augmented block has been propagated by the core Phi."""
         n = Idx.N
         P[n:, n:] += np.diag(self._aug_q) * dt_s
-        markov = self._aug_markov if dist_m > 0.0 else {}
+        markov = {k: m for k, m in self._aug_markov.items() if (dist_h_m if m[3] else dist_m) > 0.0}
         if not markov and not self._aug_path:
             return P
         A = np.eye(self.n_aug)
@@ -306,14 +311,15 @@ class Eskf:
         for b in self.aug:
             sl = slice(b.start - n, b.start - n + b.size)
             if b.name in markov:
-                order, sigma, length = markov[b.name]
-                Ab, Pinf = _markov_transition(order, sigma, length, dist_m)
+                order, sigma, length, horizontal = markov[b.name]
+                Ab, Pinf = _markov_transition(order, sigma, length, dist_h_m if horizontal else dist_m)
                 Qb = Pinf - Ab @ Pinf @ Ab.T
                 if b.name in self._aug_frame:  # noise along the axes of a frame M: Q <- K Q K^T, K = diag(M, .., M)
                     M = self._aug_frame[b.name]
+                    k = len(M)
                     for r in range(order):
                         for c in range(order):
-                            Qb[3 * r:3 * r + 3, 3 * c:3 * c + 3] = M @ Qb[3 * r:3 * r + 3, 3 * c:3 * c + 3] @ M.T
+                            Qb[k * r:k * r + k, k * c:k * c + k] = M @ Qb[k * r:k * r + k, k * c:k * c + k] @ M.T
                 Q[sl, sl] = Qb
             elif b.name in self._aug_path:
                 d = np.zeros(3) if disp_W is None else np.asarray(disp_W, dtype=float)
@@ -352,7 +358,8 @@ class Eskf:
             P[:Idx.N, :] = phi @ P[:Idx.N, :]
             P[:, :Idx.N] = P[:, :Idx.N] @ phi.T
             P[:Idx.N, :Idx.N] += qd
-            P = self._advance_augmented(P, dt, float(np.linalg.norm(ins.p_WB - x.p_WB)), ins.p_WB - x.p_WB)
+            step = ins.p_WB - x.p_WB
+            P = self._advance_augmented(P, dt, float(np.linalg.norm(step)), step, float(np.linalg.norm(step[:2])))
             self.P = 0.5 * (P + P.T)
         else:
             self.P = covariance_step(self.P, phi, qd)
@@ -392,8 +399,9 @@ class Eskf:
             P[:n_core, :n_core] = P_cc
             P[:n_core, n_core:] = P_ca
             P[n_core:, :n_core] = P_ca.T
-            dist = float(np.sum(np.linalg.norm(np.diff(np.vstack([self.x.p_WB, p_out]), axis=0), axis=1)))
-            self.P = self._advance_augmented(P, float(t_s[-1] - self.t_s), dist, p_out[-1] - self.x.p_WB)
+            steps = np.diff(np.vstack([self.x.p_WB, p_out]), axis=0)
+            dist, dist_h = float(np.sum(np.linalg.norm(steps, axis=1))), float(np.sum(np.linalg.norm(steps[:, :2], axis=1)))
+            self.P = self._advance_augmented(P, float(t_s[-1] - self.t_s), dist, p_out[-1] - self.x.p_WB, dist_h)
         else:
             self.P = P_cc
         self.x = NominalState.from_vector(xv)

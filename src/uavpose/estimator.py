@@ -72,6 +72,10 @@ class Estimator:
             raise ConfigError(f"vision.vo_error_model: expected 'white' or 'markov', got {self.cfg.vision.vo_error_model!r}")
         if self.cfg.vision.vo_slow_frame not in ("camera", "map"):
             raise ConfigError(f"vision.vo_slow_frame: expected 'camera' or 'map', got {self.cfg.vision.vo_slow_frame!r}")
+        if not self.cfg.vision.vo_track_length_m >= 0.0:
+            raise ConfigError(f"vision.vo_track_length_m: expected >= 0 (0: white), got {self.cfg.vision.vo_track_length_m!r}")
+        if self.cfg.vision.vo_track_order not in (1, 2):
+            raise ConfigError(f"vision.vo_track_order: expected 1 or 2, got {self.cfg.vision.vo_track_order!r}")
         self.scale = ScaleEstimator(self.cfg.scale)
         if self.fixed_vo_frame is not None:  # the paper fixes them by calibration (DESIGN.md 7)
             lam, T_WV = self.fixed_vo_frame
@@ -86,8 +90,11 @@ class Estimator:
         """Propagate through IMU samples (validated stream); returns per-sample outputs."""
         n = len(t_s)
         self.counts["imu"].read += n
-        if self._anchor_states and self._slow_in_map and "vo_slow" in self.kf.aug_x:
-            self._set_slow_error_frame()
+        if self._anchor_states and "vo_slow" in self.kf.aug_x:
+            if self._slow_in_map:
+                self._set_slow_error_frame()
+            if self._track_markov:
+                self._set_track_error_frame()
         out = self.kf.predict_batch(t_s, gyro, acc)
         self.counts["imu"].used += n
         return out
@@ -282,6 +289,12 @@ class Estimator:
                    markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
         if self._slow_in_map:
             self._set_slow_error_frame()
+        if self._track_markov:
+            k = 2 * v.vo_track_order  # horizontal: x and y of W
+            kf.augment("vo_track", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+                       markov=(np.full(2, v.vo_track_white_m), v.vo_track_length_m), markov_order=v.vo_track_order,
+                       markov_horizontal=True)
+            self._set_track_error_frame()
         kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
                    np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
         kf.augment("vo_scale_path", "vec", np.zeros(4), np.zeros((4, kf.P.shape[0])), np.zeros((4, 4)),
@@ -298,6 +311,27 @@ class Estimator:
         moment: its noise frame is the filter's ``R_VC = R_WV^T R_WB R_BC``."""
         R_VC = self.kf.aug_x["theta_WV"].T @ quat_to_rot(self.kf.x.q_WB) @ self.calib.T_BC[:3, :3]
         self.kf.set_markov_frame("vo_slow", R_VC)
+
+    @property
+    def _track_markov(self) -> bool:
+        return self.cfg.vision.vo_track_length_m > 0.0
+
+    def _set_track_error_frame(self) -> None:
+        """vo_track_length_m > 0: the along-track error, in W as the VO's map shows it (seen
+        through R_WV, whose error reaches it through the R_WV columns of the visual pose's H),
+        builds up along the horizontal direction of travel u, plus its expected spread across the
+        track from the velocity's error, ``E[u u^T] = u u^T + var(a_v) c c^T`` with
+        ``a_v = c.dv/|v|``: the noise frame ``[u, sqrt(var a_v) c]`` in W's x-y. No direction, no noise."""
+        kf = self.kf
+        v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
+        speed = float(np.linalg.norm(v_h))
+        if speed <= 1e-6:
+            kf.set_markov_frame("vo_track", np.zeros((2, 2)))
+            return
+        u = v_h[:2] / speed
+        c = np.array([-u[1], u[0]])
+        spread = np.sqrt(max(float(c @ kf.P[6:8, 6:8] @ c), 0.0)) / speed  # v_x, v_y
+        kf.set_markov_frame("vo_track", np.column_stack([u, spread * c]))
 
     def _add_scale_state(self) -> None:
         """Once the take-off's scale is accepted: lambda, with its WLS sigma, independent of the rest."""
@@ -319,6 +353,7 @@ class Estimator:
         kf, v = self.kf, self.cfg.vision
         R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
         e, a_C = kf.aug_x["vo_slow"][:3], kf.aug_x["vo_drift_C"]
+        t_W = np.r_[kf.aug_x["vo_track"][:2], 0.0] if self._track_markov else np.zeros(3)  # along-track error, in W
         R_WB = quat_to_rot(kf.x.q_WB)
         R_BC, p_BC = self.calib.T_BC[:3, :3], self.calib.T_BC[:3, 3]
         R_WC = R_WB @ R_BC
@@ -328,7 +363,7 @@ class Estimator:
         p_meas = p0 + lam * R_WV @ d
         R_meas = R_WV @ R_VC
         psi = kf.aug_x["vo_scale_path"][:3] + kf.aug_x["vo_drift_W"]
-        p_pred = p_WC + E @ e + psi
+        p_pred = p_WC + E @ e + t_W + psi
         R_pred = R_WC @ so3_exp(a_C)
         r = np.concatenate([p_meas - p_pred, so3_log(R_pred.T @ R_meas)])
         n = kf.P.shape[0]
@@ -346,12 +381,15 @@ class Estimator:
         H[0:3, sl] = -(R_WV @ d_hat)[:, None]
         e_sl = kf.aug_slice("vo_slow")
         H[0:3, e_sl.start:e_sl.start + 3] = E  # its derivative (order 2) is not seen
+        if self._track_markov:
+            t_sl = kf.aug_slice("vo_track")
+            H[0:2, t_sl.start:t_sl.start + 2] = np.eye(2)
         H[0:3, kf.aug_slice("vo_scale_path").start + np.arange(3)] = np.eye(3)
         H[0:3, kf.aug_slice("vo_drift_W")] = np.eye(3)
         H[3:6, th] = -R_VC.T
         H[3:6, kf.aug_slice("vo_drift_C")] = right_jacobian(a_C)
         R_p = R_WC @ np.diag(np.square(v.vo_white_p_C_m)) @ R_WC.T
-        track = self._along_track_direction()
+        track = None if self._track_markov else self._along_track_direction()
         if track is not None:
             u, speed, j = track
             c = np.array([-u[1], u[0], 0.0])

@@ -87,6 +87,15 @@ class RangeSimConfig:
     max_tilt_deg: float = 30.0  # beam tilt from vertical beyond which no echo [deg]
 
 
+# The smooth along-track error's correlation length (VoSimConfig.pos_track_length_m, the "map"
+# demo's): the forward travel over which a monocular VO keeps tracking the same ground points,
+# whose depth along the optical axis it resolves worst. On paper-outdoor a ground point at the
+# image centre (20 deg below the horizon) leaves the image's bottom edge (20 + 27.7 deg: the
+# 480 px at fy 458) after h (1/tan 20 - 1/tan 47.7) = 1.84 h of travel: 12.9 m at the flight's
+# mean 7.0 m above the ground (seed 0, cruise). Taken from the geometry, not from the fusion.
+TRACK_LENGTH_M = 13.0
+
+
 @dataclass(frozen=True)
 class VoSimConfig:
     """VO emulator at 25 Hz, sized from the paper's ORB-SLAM row of Table 2 (never from fusion).
@@ -145,6 +154,10 @@ class VoSimConfig:
     pos_slow_length_m: float = 30.0  # correlation length of the slow error, in distance travelled [m]
     pos_track_white_m: float = 0.78  # white along-track error at >= track_ref_speed [m]
     track_ref_speed_m_s: float = 1.5  # horizontal speed at which the along-track error is full [m/s]
+    # > 0: the along-track error is not white but smooth, a second-order Gauss-Markov process in
+    # the horizontal distance travelled with this correlation length and pos_track_white_m as
+    # its stationary level (track_ref_speed_m_s unused); TRACK_LENGTH_M below [m]
+    pos_track_length_m: float = 0.0
     log_scale_drift_sqrt_s: float = 0.0006  # random walk of ln(scale) [1/sqrt(s)] (~0.7 % after 125 s)
     att_white_C_deg: tuple[float, float, float] = (3.55, 3.25, 2.71)  # x_C, y_C, z_C [deg]
     att_drift_C_deg_sqrt_s: tuple[float, float, float] = (0.152, 0.113, 0.124)  # random walk [deg/sqrt(s)]

@@ -123,6 +123,26 @@ def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> n
     return (u * gain[:, None]) @ R_WV  # R_WV^T (u gain), row-wise
 
 
+def _along_track_markov(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig, rng: np.random.Generator) -> np.ndarray:
+    """The along-track error in V (N, 3) when ``pos_track_length_m`` > 0: a second-order
+    Gauss-Markov process in the HORIZONTAL distance travelled (correlation length
+    ``pos_track_length_m``, stationary level ``pos_track_white_m``), driven along the horizontal
+    direction of travel of the moment and kept in the map as the camera turns. It grows with
+    forward travel only: still while hovering or climbing (the take-off's motion is across the
+    optical axis). Smooth: a VO does not jump between frames 40 ms apart."""
+    v_h = kin.v_W.copy()
+    v_h[:, 2] = 0.0
+    speed = np.linalg.norm(v_h, axis=1)
+    u = np.divide(v_h, speed[:, None], out=np.zeros_like(v_h), where=speed[:, None] > 1e-6)
+    c = np.column_stack([-u[:, 1], u[:, 0], np.zeros(len(u))])
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), u.shape)
+    R_V_drive = np.einsum("ji,njk->nik", R_WV, np.stack([u, c, z], axis=2))  # R_WV^T [u c z]
+    p_h = kin.p_W.copy()
+    p_h[:, 2] = 0.0
+    sigma = np.array([cfg.pos_track_white_m, 0.0, 0.0])
+    return _slow_error_over_path(p_h, sigma, cfg.pos_track_length_m, rng, R_V_drive)
+
+
 def _typical_map_errors(p_VC: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, n: int, dt: float, cfg: VoSimConfig,
                         sub: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """The ln(scale) walk and the slow error in V (``slow_error_frame`` "map"): drawn from ``sub``
@@ -172,11 +192,14 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     else:
         raise ConfigError(f"sim.vo.slow_error_frame: expected 'camera' or 'map', got {cfg.slow_error_frame!r}")
     pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
-    track = rng.standard_normal(n)
+    if cfg.pos_track_length_m > 0.0:
+        pos_track_V = _along_track_markov(kin, R_WV, cfg, np.random.default_rng(rng.integers(2**63)))
+    else:
+        pos_track_V = _along_track_error(kin, R_WV, cfg) * rng.standard_normal(n)[:, None]
     # V is the camera frame of the first pose: that pose is exact (ORB-SLAM outputs the identity).
     att_white[0] = 0.0
     pos_white_C[0] = 0.0
-    pos_track_V = _along_track_error(kin, R_WV, cfg) * track[:, None]
+    pos_track_V[0] = 0.0
 
     R_err = Rotation.from_rotvec(att_drift) * Rotation.from_rotvec(att_white)
     R_VC_meas = R_VC @ R_err.as_matrix()
