@@ -5,6 +5,7 @@ Bounds are the paper's own numbers: the fused row, the ORB-SLAM row +-25 % for V
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -132,20 +133,23 @@ def test_consistency_over_seeds_is_reported(seeds10):
     assert runs["runs"] == 10 and runs["times"] > 2000
 
 
-def test_filter_is_consistent_when_it_models_the_map_frame_slow_error(map_seeds10):
-    """Issue 4, NEES: the slow error built up in the map (the emulator's "map" frame) and the
-    filter told so. Bar-Shalom's check: at each snapshot the 10 seeds' average pose NEES lies in
-    the chi-square(60)/10 95 % interval at (about) 95 % of the times; the range NIS pooled."""
+def test_filter_is_consistent_when_it_models_the_vo_error_as_the_map_carries_it(map_seeds10):
+    """Issue 4: NEES and NIS on paper-outdoor over 10 seeds inside their 95 % chi-square bounds,
+    the VO's errors as its map carries them (the slow error built up in the map, the along-track
+    error smooth over 13 m of travel) and the filter told so. Bar-Shalom's N-run check: at each
+    snapshot (NEES) or update time (NIS) the 10 seeds' average lies in the chi-square(10 d)/10
+    95 % interval at about 95 % of the times (0.93: 2 % of binomial slack over ~120 snapshots is
+    too little, so the NEES's is 0.9); the NIS pooled over every update inside the interval of a
+    chi-square cut at the filter's gate, and a Gaussian's share gated."""
     c = map_seeds10["consistency"]
     assert c["pose_nees"]["fraction_inside"] >= 0.9, c["pose_nees"]
-    assert c["state_nees"]["fraction_inside"] >= 0.85, c["state_nees"]
-    assert c["nis"]["range_height"]["mean_inside"], c["nis"]["range_height"]
-    assert c["nis"]["range_height"]["over_runs"]["fraction_inside"] >= 0.93, c["nis"]["range_height"]
-    # the VO NIS is 5.82 (bounds 5.94-6.02 at the 0.999 gate; the seeds' average inside at 92.7 %
-    # of the times), heavy-tailed by the along-track error's direction (the next test); it is not
-    # asserted inside, only near
-    assert 5.5 <= c["nis"]["visual_pose"]["mean_nis"] <= 6.5, c["nis"]["visual_pose"]
-    assert c["nis"]["visual_pose"]["over_runs"]["fraction_inside"] >= 0.85, c["nis"]["visual_pose"]
+    assert c["state_nees"]["fraction_inside"] >= 0.9, c["state_nees"]
+    for kind in ("visual_pose", "range_height"):
+        nis = c["nis"][kind]
+        assert nis["mean_inside"], nis
+        assert nis["over_runs"]["fraction_inside"] >= 0.93, nis["over_runs"]
+    vo = c["nis"]["visual_pose"]
+    assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo
 
 
 def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
@@ -153,19 +157,22 @@ def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
         assert map_seeds10["fused"][ax]["rmse"] <= FUSED_BOUND[ax], ax
 
 
-def test_the_vo_nis_shortfall_is_the_along_track_direction(monkeypatch):
-    """Issue 4, the diagnosis of the VO NIS on the map model (5.82 pooled, bounds 5.94-6.02, and
-    ~0.9 % of the VO updates gated where a Gaussian gives 0.1 %): the along-track error lies along
-    the TRUE direction of travel, which the filter knows to about a degree; its leak across the
-    track (Estimator._along_track_direction) is the product of two Gaussians, right in variance,
-    heavy in the tails. Told that direction and the true speed (and so no leak), the same filter
-    on the same 10 flights has its VO NIS inside the bounds and a Gaussian's share gated."""
+def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
+    """Why the map demo's along-track error is smooth (session 4's diagnosis). White, 0.78 m a
+    frame along the TRUE direction of travel, which the filter knows to about a degree, its leak
+    across the track (Estimator._along_track_direction) is the product of two Gaussians: right in
+    variance, heavy in the tails (VO NIS 5.82 against 5.94-6.02, 0.9 % of the updates gated).
+    Told that direction and the true speed (no leak), the same filter on the same 10 flights has
+    its VO NIS inside the bounds and a Gaussian's share gated."""
     from uavpose.demo import consistency, consistency_over_seeds, map_demo_config
     from uavpose.estimator import Estimator
     from uavpose.pipeline import run_pipeline
     from uavpose.sim.scenarios import simulate
 
     cfg = map_demo_config()
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, vo=dataclasses.replace(cfg.sim.vo, pos_track_length_m=0.0)),
+                              estimator=dataclasses.replace(cfg.estimator, vision=dataclasses.replace(
+                                  cfg.estimator.vision, vo_track_length_m=0.0)))
     per_seed = []
     for seed in range(10):
         ds = simulate(cfg.scenario, seed, cfg.sim)

@@ -601,6 +601,29 @@ def test_path_scale_block_sums_the_relative_error_of_each_step() -> None:
         kf.augment("bad", "vec", np.zeros(3), np.zeros((3, 19)), np.zeros((3, 3)), q, path_scale=True)
 
 
+def test_horizontal_markov_block_moves_with_horizontal_travel_only() -> None:
+    """markov_horizontal: the block decays and gains noise over the horizontal distance (a VO's
+    along-track error: still in a vertical climb); a 2-component block takes a 2x2 noise frame
+    that may shape the noise (here all of it along one direction)."""
+    rng = np.random.default_rng(SEED + 9)
+    kf = _filter(_state(rng), _random_spd(rng), 1.0)
+    sigma, L = np.array([0.8, 0.8]), 13.0
+    kf.augment("trk", "vec", np.array([0.2, -0.1, 0.0, 0.0]), np.zeros((4, 15)), np.zeros((4, 4)), markov=(sigma, L),
+               markov_order=2, markov_horizontal=True)
+    u = np.array([0.6, 0.8])
+    kf.set_markov_frame("trk", np.column_stack([u, np.zeros(2)]))
+    x0, P0 = kf.aug_x["trk"].copy(), kf.P.copy()
+    P = kf._advance_augmented(kf.P.copy(), 2.0, 1.4, np.array([0.0, 0.0, 1.4]), 0.0)  # climbing
+    np.testing.assert_array_equal(kf.aug_x["trk"], x0)
+    np.testing.assert_array_equal(P, P0)
+    for _ in range(300):
+        P = kf._advance_augmented(P, 1.0, 2.0, np.array([1.2, 1.6, 0.0]), 2.0)
+    np.testing.assert_allclose(P[15:17, 15:17], 0.64 * np.outer(u, u), atol=1e-9)
+    np.testing.assert_allclose(P[17:19, 17:19], 0.64 * np.outer(u, u) / L**2, atol=1e-11)
+    with pytest.raises(FilterError, match="state.trk"):
+        kf.set_markov_frame("trk", np.eye(3))
+
+
 def test_markov_frame_turns_the_noise_not_the_state() -> None:
     """A Gauss-Markov block driven along the axes of M: after many correlation lengths its
     covariance is M diag(sigma^2) M^T (and sigma^2/L^2 likewise for the derivative)."""

@@ -164,9 +164,10 @@ def test_nees_detects_an_overconfident_filter():
 # ---------------------------------------------------------------- the VO error modelled ("markov")
 
 
-def _markov_run(scenario="short-flight", seed=0, slow_frame="camera"):
+def _markov_run(scenario="short-flight", seed=0, slow_frame="camera", track_length_m=0.0):
     cfg = Config()
-    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov", vo_slow_frame=slow_frame))
+    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov", vo_slow_frame=slow_frame,
+                                                              vo_track_length_m=track_length_m))
     ds = simulate(scenario, seed)
     return ds, run_pipeline(ds, cfg)
 
@@ -190,17 +191,22 @@ def _perturbed_residual(est, p_VC, R_VC, i, eps):
         kf.x, kf.aug_x = x0, aug0
 
 
-@pytest.mark.parametrize("slow_frame", ["camera", "map"])
-def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame):
+@pytest.mark.parametrize("slow_frame, track_length_m", [("camera", 0.0), ("map", 0.0), ("map", 13.0)])
+def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame, track_length_m):
     """At a measurement the state predicts exactly (zero residual), where the analytic H (built at
-    the predicted displacement) is the exact derivative; the slow error in C or in V."""
+    the predicted displacement) is the exact derivative; the slow error in C or in V; the
+    along-track error white or a state (in W's x-y)."""
     from uavpose.geometry import quat_to_rot, so3_exp
 
-    ds, res = _markov_run(slow_frame=slow_frame)
+    ds, res = _markov_run(slow_frame=slow_frame, track_length_m=track_length_m)
     est = res.estimator
     kf = est.kf
-    assert {b.name for b in kf.aug} == {"theta_WV", "p_WC0", "lambda", "vo_slow", "vo_drift_C", "vo_scale_path", "vo_drift_W"}
+    names = {"theta_WV", "p_WC0", "lambda", "vo_slow", "vo_drift_C", "vo_scale_path", "vo_drift_W"}
+    assert {b.name for b in kf.aug} == (names | {"vo_track"} if track_length_m else names)
     kf.aug_x["vo_slow"][:3] = np.array([0.3, -0.1, 0.8])  # away from zero, so every term counts
+    track_W = np.zeros(3)
+    if track_length_m:
+        kf.aug_x["vo_track"][:2] = track_W[:2] = np.array([0.6, -0.4])
     kf.aug_x["vo_drift_C"] = np.array([0.01, -0.02, 0.015])
     kf.aug_x["vo_scale_path"] = np.array([0.2, -0.4, 0.1, 0.003])
     kf.aug_x["vo_drift_W"] = np.array([-0.05, 0.02, 0.04])
@@ -209,7 +215,7 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame):
     p_WC = kf.x.p_WB + R_WB @ ds.calib.T_BC[:3, 3]
     R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], kf.aug_x["lambda"][0]
     slow_W = (R_WV if slow_frame == "map" else R_WC) @ kf.aug_x["vo_slow"][:3]
-    p_pred = p_WC + slow_W + kf.aug_x["vo_scale_path"][:3] + kf.aug_x["vo_drift_W"]
+    p_pred = p_WC + slow_W + track_W + kf.aug_x["vo_scale_path"][:3] + kf.aug_x["vo_drift_W"]
     p_VC = est._first[3] + R_WV.T @ (p_pred - p0) / lam
     R_VC = R_WV.T @ R_WC @ so3_exp(kf.aug_x["vo_drift_C"])
     r, H, R = est._visual_pose_with_anchor(p_VC, R_VC)
@@ -219,6 +225,16 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame):
                           for i in range(n)])
     np.testing.assert_allclose(H, Hn, atol=1e-6 * max(1.0, np.abs(H).max()))
     assert np.all(np.linalg.eigvalsh(R) > 0)
+
+
+@pytest.mark.parametrize("field, value", [("vo_track_length_m", -1.0), ("vo_track_length_m", float("nan")), ("vo_track_order", 3)])
+def test_bad_along_track_settings_are_config_errors(field, value):
+    from uavpose.errors import ConfigError
+
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov", **{field: value}))
+    with pytest.raises(ConfigError, match=f"vision.{field}"):
+        run_pipeline(simulate("short-flight", 0), cfg)
 
 
 def test_unknown_slow_error_frame_is_a_config_error():

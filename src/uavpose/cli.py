@@ -179,8 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--vo-frontend", action="store_true",
                    help="render frames along the flight and run uavpose's VO on them instead of the VO emulator (minutes)")
     d.add_argument("--slow-error", default="camera", choices=("camera", "map"),
-                   help="the VO emulator's slow error: turning with the camera (default) or built up in the map, "
-                        "the filter told so (the matched model of the consistency check)")
+                   help="the VO emulator's errors: the slow error turning with the camera (default), or 'map': "
+                        "built up in the map and a smooth along-track error, the filter told so (the matched "
+                        "model of the consistency check)")
     d.set_defaults(func=cmd_demo)
     s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
     s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")

@@ -412,7 +412,8 @@ class Estimator:
         without it a degree of heading in a turn is a 15-sigma residual, the VO is gated out and
         the filter diverges (seeds 0-9: x 7.5 m). That angle times the along-track error is a
         product of two Gaussians: the innovation has the right variance but heavier tails than
-        a Gaussian (tests/test_demo.py: told the true direction, the VO NIS comes inside)."""
+        a Gaussian (tests/test_demo.py: told the true direction, the VO NIS comes inside). The
+        white along-track model only (vo_track_length_m 0)."""
         kf = self.kf
         v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
         speed = float(np.linalg.norm(v_h))

@@ -10,10 +10,10 @@ from scipy.spatial.transform import Rotation
 
 from uavpose.errors import ConfigError
 from uavpose.geometry import pose_inv
-from uavpose.sim.config import noise_free
+from uavpose.sim.config import TRACK_LENGTH_M, VoSimConfig, noise_free
 from uavpose.sim.scenarios import default_config, simulate
-from uavpose.sim.trajectory import quats_to_rots_wxyz
-from uavpose.sim.vo_emulator import _slow_error_ms_W, _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
+from uavpose.sim.trajectory import Kinematics, quats_to_rots_wxyz
+from uavpose.sim.vo_emulator import _along_track_markov, _slow_error_ms_W, _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
 
 PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.799, "yaw_deg": 3.384}
 
@@ -194,7 +194,9 @@ class TestMapFrame:
         np.testing.assert_allclose(ms, _slow_error_ms_W(p_VC_m, R_VC, R_WV, sigma, 30.0), rtol=0.15)
 
     def test_vo_alone_matches_the_papers_row_over_10_seeds(self):
-        cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, slow_error_frame="map"))
+        """As the map demo simulates it: the smooth along-track error too."""
+        cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, slow_error_frame="map",
+                                                                   pos_track_length_m=TRACK_LENGTH_M))
         rows = [vo_alone_rmse(simulate("paper-outdoor", s, cfg)) for s in range(10)]
         for key, paper in PAPER_ORB_SLAM.items():
             assert float(np.mean([r[key] for r in rows])) == pytest.approx(paper, rel=0.25), key
@@ -203,3 +205,46 @@ class TestMapFrame:
         cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, slow_error_frame="body"))
         with pytest.raises(ConfigError, match="slow_error_frame"):
             simulate("paper-outdoor", 0, cfg)
+
+
+def _path_kinematics(p_W: np.ndarray, dt_s: float) -> Kinematics:
+    n = len(p_W)
+    v_W = np.gradient(p_W, dt_s, axis=0)
+    zeros = np.zeros((n, 3))
+    return Kinematics(np.arange(n) * dt_s, p_W, v_W, zeros, np.stack([np.eye(3)] * n), zeros)
+
+
+class TestSmoothAlongTrack:
+    """pos_track_length_m > 0: the along-track error is a second-order Gauss-Markov process in
+    the horizontal distance, driven along the direction of travel, smooth from frame to frame."""
+
+    vo = VoSimConfig(pos_track_white_m=0.78, pos_track_length_m=TRACK_LENGTH_M)
+
+    def test_still_in_the_climb_and_along_the_track_on_a_straight_leg(self):
+        dt, n = 0.04, 3001
+        t = np.arange(n) * dt
+        climb = t < 5.0
+        p = np.column_stack([np.zeros(n), np.where(climb, 0.0, 1.5 * (t - 5.0)), np.minimum(t, 5.0) * 0.6])  # up, then north
+        yaw = np.radians(25.0)
+        R_WV = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix()
+        e_V = _along_track_markov(_path_kinematics(p, dt), R_WV, self.vo, np.random.default_rng(5))
+        e_W = e_V @ R_WV.T
+        np.testing.assert_array_equal(e_W[climb], 0.0)  # the take-off's motion is across the optical axis
+        np.testing.assert_allclose(e_W[:, [0, 2]], 0.0, atol=1e-12)  # all of it along north, the track
+        assert np.abs(e_W[:, 1]).max() > 0.2
+        step = np.abs(np.diff(e_W[:, 1]))
+        assert np.percentile(step, 99) < 0.02, np.percentile(step, 99)  # centimetres a frame, not the white 0.78 m
+
+    def test_its_level_is_pos_track_white_m_and_it_decorrelates_over_its_length(self):
+        dt, n = 0.04, 12001  # 720 m at 1.5 m/s, 55 correlation lengths
+        p = np.column_stack([1.5 * np.arange(n) * dt, np.zeros(n), np.zeros(n)])
+        kin = _path_kinematics(p, dt)
+        draws = np.array([_along_track_markov(kin, np.eye(3), self.vo, np.random.default_rng(k))[:, 0] for k in range(40)])
+        tail = draws[:, n // 4:]  # past the start from zero
+        assert np.sqrt(np.mean(tail**2)) == pytest.approx(0.78, rel=0.1)
+        lag = int(round(TRACK_LENGTH_M / (1.5 * dt)))  # one length: a critically damped process keeps 2/e
+        rho = np.mean(tail[:, :-lag] * tail[:, lag:]) / np.mean(tail**2)
+        assert rho == pytest.approx(2.0 / np.e, abs=0.1)
+
+    def test_default_stays_white(self):
+        assert VoSimConfig().pos_track_length_m == 0.0

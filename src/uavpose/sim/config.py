@@ -121,7 +121,12 @@ class VoSimConfig:
     white noise along the horizontal direction of travel, full at >= 1.5 m/s and zero while
     hovering or climbing (a forward-moving camera resolves its forward translation worst: the
     focus of expansion is in the image; the take-off's vertical motion is across the optical
-    axis). The first pose is exact (V is defined by it; ORB-SLAM outputs the identity there).
+    axis). With ``pos_track_length_m`` > 0 (the "map" demo's) (e) is smooth instead: the same
+    level, a Gauss-Markov process over that much forward travel (TRACK_LENGTH_M), kept in the map
+    as the camera turns. White, it lies along the true direction of travel, which a filter knows
+    only to about a degree, and the leak across the track is a product of two Gaussians no EKF
+    matches (tests/test_demo.py); smooth, a filter carries it as a state. The first pose is exact
+    (V is defined by it; ORB-SLAM outputs the identity there).
     Split between fast and slow error, from the paper itself: its fusion removed 27 % of the VO's
     y error variance (1 - (0.995/1.167)^2) and none of x (fused x 0.495 > ORB-SLAM 0.473), so
     (e) carries 27 % of the y variance (0.78 m at full speed, 0.61 m RMS over the flight) and
