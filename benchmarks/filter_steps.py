@@ -5,7 +5,8 @@ Measures, within one run so the ratios mean something on a shared machine:
 - the readable reference ``Eskf.predict`` in steps/s;
 - the whole pipeline on the paper-outdoor simulation (alignment, scale, every update) in IMU
   samples per second of wall time, and its real-time factor; with the white VO model (the
-  default) and with the demo's "markov" one (23 augmented states).
+  default), with the demo's "markov" one (23 augmented states) and with the map demo's (27: the
+  along-track error a state too, on its own flight).
 Pinned to one core with ``taskset -c 0`` when available (run: ``python benchmarks/filter_steps.py``).
 """
 
@@ -17,7 +18,7 @@ import time
 import numpy as np
 
 from uavpose.eskf import Eskf, NominalState
-from uavpose.demo import DemoConfig
+from uavpose.demo import DemoConfig, map_demo_config
 from uavpose.pipeline import run_pipeline
 from uavpose.sim.scenarios import simulate
 
@@ -67,6 +68,13 @@ def main() -> None:
     whole_m = best_of(lambda: run_pipeline(ds, markov), 3)
     print("the same with vision.vo_error_model 'markov' (38 states once fusing, the demo's filter):")
     print(f"                            {len(ds.imu) / whole_m:12,.0f} IMU samples/s, {whole_m:.2f} s ({dur / whole_m:.0f}x real time)")
+    cfg = map_demo_config()
+    ds_map = simulate("paper-outdoor", 0, cfg.sim)
+    run_pipeline(ds_map, cfg.estimator)
+    whole_map = best_of(lambda: run_pipeline(ds_map, cfg.estimator), 3)
+    print("the map demo's filter (--slow-error map: 42 states once fusing):")
+    print(f"                            {len(ds_map.imu) / whole_map:12,.0f} IMU samples/s, {whole_map:.2f} s "
+          f"({dur / whole_map:.0f}x real time; {whole_map / whole_m:.2f} of the markov run's time)")
 
 
 if __name__ == "__main__":

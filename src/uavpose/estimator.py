@@ -342,14 +342,15 @@ class Estimator:
         """The visual pose with the VO's error modelled (vision.vo_error_model "markov").
 
         Measured (from the VO): ``p~ = p_WC0 + lambda R_WV (p_VC - p_VC0)``, ``R~ = R_WV R_VC``.
-        Predicted: ``p_WC + E e + psi + w`` and ``R_WC Exp(a_C)``: the slow position error ``e``
-        (``E = R_WC``, in C, or ``R_WV``, in V by ``vo_slow_frame``), the scale drift's error
-        ``psi``, the position random walk ``w`` and the attitude drift ``a_C``. H columns beyond
+        Predicted: ``p_WC + E e + t + psi + w`` and ``R_WC Exp(a_C)``: the slow position error ``e``
+        (``E = R_WC``, in C, or ``R_WV``, in V by ``vo_slow_frame``), the along-track error ``t``
+        (W's x-y, when ``vo_track_length_m`` > 0), the scale drift's error ``psi``, the position
+        random walk ``w`` and the attitude drift ``a_C``. H columns beyond
         the core block: ``lambda R_WV [d x]`` (R_WV; ``d - e/lambda`` when e is in V), ``-I``
-        (p_WC0), ``-R_WV d`` (lambda), ``E`` (e), ``I`` (psi, w) on the position rows;
+        (p_WC0), ``-R_WV d`` (lambda), ``E`` (e), ``I`` (t, psi, w) on the position rows;
         ``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows. White part: in C
-        ``vo_white_*``, plus the along-track error along the horizontal velocity and its leak
-        across the track (:meth:`_along_track_direction`)."""
+        ``vo_white_*``, plus, when the along-track error is white (``vo_track_length_m`` 0), that
+        error along the horizontal velocity and its leak across the track (:meth:`_along_track_direction`)."""
         kf, v = self.kf, self.cfg.vision
         R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], float(kf.aug_x["lambda"][0])
         e, a_C = kf.aug_x["vo_slow"][:3], kf.aug_x["vo_drift_C"]
