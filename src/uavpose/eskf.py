@@ -213,7 +213,7 @@ class Eskf:
         self._aug_q = np.zeros(0)  # random-walk PSD per augmented component (per second)
         self._aug_markov: dict[str, tuple[int, np.ndarray, float, bool]] = {}  # name -> (order, sigma, length_m, horizontal)
         self._aug_path: dict[str, float] = {}  # name -> PSD of l for the path-scale blocks [psi (3), l]
-        self._aug_frame: dict[str, np.ndarray] = {}  # name -> 3x3 frame of a Gauss-Markov block's noise
+        self._aug_frame: dict[str, np.ndarray] = {}  # name -> k x k frame of a Gauss-Markov block's noise
 
     # ------------------------------------------------------------ augmented states
 
@@ -239,8 +239,8 @@ class Eskf:
         grows as the camera moves and holds while it hovers). ``markov_order=2``: the critically
         damped second-order process (smooth, as a VO's drift), the block ``[e, de/ds]`` of twice
         the size of ``sigma``. ``markov_horizontal=True``: in the horizontal distance (W's x-y)
-        instead, a process that grows with forward travel only. ``path_scale=True``: a block ``[psi (3), l]`` where ``l`` is a relative
-        error of every step of the path (a VO's scale drift: a random walk of PSD ``q_psd``) and
+        instead, a process that grows with forward travel only. ``path_scale=True``: a block
+        ``[psi (3), l]`` where ``l`` is a relative error of every step of the path (a VO's scale drift: a random walk of PSD ``q_psd``) and
         ``psi`` the displacement error it has built up, ``psi <- psi + l dp`` over each step ``dp``
         of the body in W (``p' = sum (1 + l_k) dp_k``: the scale of each increment, not of the
         whole path)."""
@@ -284,7 +284,7 @@ class Eskf:
         (columns of other lengths than one, or zero)."""
         M = np.asarray(M, dtype=float)
         if name not in self._aug_markov or M.shape != (self._aug_markov[name][1].size,) * 2:
-            raise FilterError(f"state.{name}: not a Gauss-Markov block of {len(M)} components")
+            raise FilterError(f"state.{name}: no Gauss-Markov block that a {M.shape} noise frame fits")
         self._aug_frame[name] = M
 
     def drop_augmented(self) -> None:
@@ -296,8 +296,8 @@ class Eskf:
     def _advance_augmented(self, P: np.ndarray, dt_s: float, dist_m: float, disp_W: np.ndarray | None = None,
                            dist_h_m: float = 0.0) -> np.ndarray:
         """The augmented states over ``dt_s`` seconds, ``dist_m`` metres travelled (``dist_h_m`` of
-        them horizontally) and the body's displacement ``disp_W``: random walks gain ``q dt``; a Gauss-Markov block moves by its
-        transition ``A(s)`` (nominal and covariance) and gains ``P_inf - A P_inf A^T`` (exact for a
+        them horizontally) and the body's displacement ``disp_W``: random walks gain ``q dt``; a
+        Gauss-Markov block moves by its transition ``A(s)`` (nominal and covariance) and gains ``P_inf - A P_inf A^T`` (exact for a
         stationary process; composes over batches); a path-scale block moves by
         ``psi <- psi + l dp`` and gains the integrated walk's ``q [[dp dp^T dt/3, dp dt/2], [., dt]]``.
         ``P``'s core-augmented block has been propagated by the core Phi."""

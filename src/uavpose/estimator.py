@@ -330,7 +330,8 @@ class Estimator:
             return
         u = v_h[:2] / speed
         c = np.array([-u[1], u[0]])
-        spread = np.sqrt(max(float(c @ kf.P[6:8, 6:8] @ c), 0.0)) / speed  # v_x, v_y
+        vx = Idx.v.start
+        spread = np.sqrt(max(float(c @ kf.P[vx:vx + 2, vx:vx + 2] @ c), 0.0)) / speed  # of v_x, v_y
         kf.set_markov_frame("vo_track", np.column_stack([u, spread * c]))
 
     def _add_scale_state(self) -> None:

@@ -7,7 +7,9 @@ The VO reports the camera pose in V (the true camera frame at the VO's first fra
   walk in V; plus errors in C (``R_VC e_C``), largest along the optical axis: small white noise
   and a slow, smooth, bounded error (second-order Gauss-Markov in the distance travelled, its
   level fixed per flight). ``slow_error_frame`` "map": the slow error builds up in V instead,
-  driven along the camera's axes of the moment, from typical draws (see VoSimConfig).
+  driven along the camera's axes of the moment, from typical draws (see VoSimConfig); plus an
+  along-track error along the horizontal direction of travel, white per frame or, with
+  ``pos_track_length_m`` > 0, smooth over that much forward travel and kept in V.
 Position and attitude errors are independent (not coupled through the path), on purpose.
 """
 
@@ -139,7 +141,7 @@ def _along_track_markov(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig, rng
     R_V_drive = np.einsum("ji,njk->nik", R_WV, np.stack([u, c, z], axis=2))  # R_WV^T [u c z]
     p_h = kin.p_W.copy()
     p_h[:, 2] = 0.0
-    sigma = np.array([cfg.pos_track_white_m, 0.0, 0.0])
+    sigma = np.array([cfg.pos_track_white_m, 0.0, 0.0])  # along u only
     return _slow_error_over_path(p_h, sigma, cfg.pos_track_length_m, rng, R_V_drive)
 
 
