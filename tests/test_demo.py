@@ -138,9 +138,11 @@ def test_filter_is_consistent_when_it_models_the_vo_error_as_the_map_carries_it(
     the VO's errors as its map carries them (the slow error built up in the map, the along-track
     error smooth over 13 m of travel) and the filter told so. Bar-Shalom's N-run check: at each
     snapshot (NEES) or update time (NIS) the 10 seeds' average lies in the chi-square(10 d)/10
-    95 % interval at about 95 % of the times (0.93: 2 % of binomial slack over ~120 snapshots is
-    too little, so the NEES's is 0.9); the NIS pooled over every update inside the interval of a
-    chi-square cut at the filter's gate, and a Gaussian's share gated."""
+    95 % interval at about 95 % of the times: asserted >= 0.93 for the NIS (~3,000 update times)
+    and >= 0.9 for the NEES (~120 snapshots, correlated in time, where a consistent filter's
+    fraction moves by several per cent); the NIS pooled over every update inside the interval of
+    a chi-square cut at the filter's gate, and a Gaussian's share gated (measured: pose NEES
+    inside at 100 %, full state 99 %, VO NIS 5.996 in [5.942, 6.020], 19 of 29,134 gated)."""
     c = map_seeds10["consistency"]
     assert c["pose_nees"]["fraction_inside"] >= 0.9, c["pose_nees"]
     assert c["state_nees"]["fraction_inside"] >= 0.9, c["state_nees"]
