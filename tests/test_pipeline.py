@@ -237,6 +237,28 @@ def test_bad_along_track_settings_are_config_errors(field, value):
         run_pipeline(simulate("short-flight", 0), cfg)
 
 
+def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_over():
+    """scale.max_rel_sigma out of reach (as for a VO that initializes late in the take-off): with
+    accept_after_s the VO is fused from a few seconds after the climb's last pair, with the
+    take-off's lambda as it is, and the summary says so; without it the VO is never fused."""
+    from uavpose.run import scale_summary
+
+    ds = simulate("short-flight", 0)
+    out = {}
+    for after_s in (3.0, 0.0):
+        cfg = Config()
+        cfg = dataclasses.replace(cfg, scale=dataclasses.replace(cfg.scale, max_rel_sigma=1e-6, accept_after_s=after_s))
+        res = run_pipeline(ds, cfg)
+        out[after_s] = (scale_summary(res), res.estimator.counts["vo"].used, res.estimator.scale.pairs)
+    wide, used, pairs = out[3.0]
+    assert wide["accepted"] and wide["accepted_wide"] and used > 100, out
+    last_pair_s = max(p.t1_s for p in pairs if p.used)
+    assert last_pair_s + 3.0 <= wide["fusing_since_s"] <= last_pair_s + 3.2
+    assert abs(wide["estimate"] / ds.meta["scale_truth"] - 1.0) < 0.06
+    never, used, _ = out[0.0]
+    assert not never["accepted"] and not never["accepted_wide"] and used == 0 and never["fusing_since_s"] is None
+
+
 def test_unknown_slow_error_frame_is_a_config_error():
     from uavpose.errors import ConfigError
 

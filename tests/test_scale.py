@@ -141,6 +141,22 @@ def test_acceptance_needs_relative_sigma_below_limit() -> None:
         assert est.accepted() is accepted
 
 
+def test_a_wide_lambda_is_settled_once_the_climb_is_over() -> None:
+    """accept_after_s: eight noisy pairs (sigma/lambda ~ 5 %) are not accepted, but once no pair
+    has been used for that long they are settled on as they are; never before min_pairs, never
+    with accept_after_s 0 (DESIGN.md 6's rule alone)."""
+    for after_s in (3.0, 0.0):
+        rng = np.random.default_rng(SEED)
+        est = _estimator(outlier_sigma=1e9, accept_after_s=after_s)
+        for k in range(8):
+            z = rng.uniform(0.3, 1.0) / LAMBDA
+            est.add(k * 0.5, k * 0.5 + 0.5, z, LAMBDA * z + 0.10 * rng.normal())
+            assert not est.settled(100.0) or (k == 7 and after_s > 0)  # n < 8 before the last
+        assert not est.accepted()
+        assert not est.settled(4.0 + 2.9)  # the last pair ended at 4.0 s
+        assert est.settled(4.0 + 3.0) is (after_s > 0)
+
+
 def test_recency_weights() -> None:
     est = _estimator(gamma=0.9)
     for k in range(3):

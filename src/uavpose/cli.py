@@ -49,6 +49,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(format_table2(summary_rows(result)))
     sc = m["scale"]
     print(f"scale: {sc['estimate']:.3f} +- {sc['sigma']:.3f} (truth {sc['truth']}); output rate {m['rate_hz']:.1f} Hz")
+    if "mean" in result:  # counts of seeds
+        n_seeds, late, never = len(seeds), int(sc["accepted_wide"]), int(sc["not_accepted"])
+    else:
+        n_seeds, late, never = 1, int(bool(sc.get("accepted_wide"))), int(not sc.get("accepted", True))
+    if late:
+        print(f"scale accepted once the climb was over, its sigma above scale.max_rel_sigma: {late} of {n_seeds} run(s)")
+    if never:
+        print(f"scale never accepted, the VO not fused (INS alone): {never} of {n_seeds} run(s)")
     fe = m.get("vo_frontend")
     if fe:
         counts = f", frames {fe['frames']}, tracked {fe['tracked']}, segments {fe['segments']}" if "frames" in fe else ""
@@ -142,7 +150,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     sc = s["scale"]
     if sc["estimate"] is not None:
         sig = "n/a" if sc["sigma"] is None else f"{sc['sigma']:.4f}"
-        print(f"scale: {sc['estimate']:.4f} +- {sig} from {sc['pairs']} pairs ({'accepted' if sc['accepted'] else 'not accepted'})")
+        state = "not accepted: the VO was not fused" if not sc["accepted"] else (
+            "accepted once the climb was over, sigma above scale.max_rel_sigma" if sc.get("accepted_wide") else "accepted")
+        print(f"scale: {sc['estimate']:.4f} +- {sig} from {sc['pairs']} pairs ({state})")
     if "metrics" in s:
         print(f"ATE (SE(3)-aligned, no scale correction): {s['metrics']['ate_se3_rmse_m']:.4f} m")
     if s.get("vo_frontend"):

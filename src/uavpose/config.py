@@ -65,6 +65,13 @@ class ScaleConfig:
     gamma: float = 0.98  # recency weight w_i = gamma^(n-i) [-]
     min_pairs: int = 8  # pairs needed before vision is fused [-]
     max_rel_sigma: float = 0.02  # accepted when sigma/lambda below this [-]
+    # > 0: once min_pairs are in and no pair has been used for this long (the climb is over, and
+    # waiting gains nothing), lambda is accepted whatever its sigma and the summary says so
+    # (accepted_wide), rather than never fusing the VO; later climbs refine it as before. A VO
+    # that initializes late in the take-off (the front end on paper-outdoor seed 1: 13 pairs,
+    # sigma 2.9 %) otherwise leaves the INS alone: fused x / y 15.5 / 23.4 m, against 0.16 / 2.95 m
+    # with lambda accepted. 0: by max_rel_sigma only (DESIGN.md section 6) [s]
+    accept_after_s: float = 3.0
     outlier_sigma: float = 4.0  # a pair further than this many residual sigmas is dropped [-]
     max_tilt_rad: float = math.radians(20.0)  # range readings beyond this tilt are not used [rad]
     # "range": the paper's h_i, range heights interpolated at the frame times. "filter": the

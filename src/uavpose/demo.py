@@ -97,7 +97,8 @@ def score_run(ds: Dataset, res: RunResult) -> dict:
         out["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth)
     est = res.estimator
     lam, sig = est.scale.estimate() if est.scale_value is None else (est.scale_value, est.scale_sigma)
-    out["scale"] = {"estimate": float(lam), "truth": ds.meta.get("scale_truth"), "sigma": float(sig), "pairs": est.scale.n_used}
+    out["scale"] = {"estimate": float(lam), "truth": ds.meta.get("scale_truth"), "sigma": float(sig), "pairs": est.scale.n_used,
+                    "accepted": est.scale_value is not None, "accepted_wide": est.scale_accepted_wide}
     dt = np.diff(res.t_s)
     out["rate_hz"] = float(1.0 / np.mean(dt)) if len(dt) else 0.0
     out["fusing_since_s"] = est.fusing_since_s
@@ -216,6 +217,8 @@ def mean_metrics(per_seed: list[dict], gate_probability: float | None = None) ->
         "estimate": float(np.mean([m["scale"]["estimate"] for m in per_seed])),
         "truth": per_seed[0]["scale"]["truth"],
         "sigma": float(np.mean([m["scale"]["sigma"] for m in per_seed])),
+        "not_accepted": sum(not m["scale"].get("accepted", True) for m in per_seed),  # seeds
+        "accepted_wide": sum(bool(m["scale"].get("accepted_wide")) for m in per_seed),  # seeds
     }
     mean["rate_hz"] = float(np.mean([m["rate_hz"] for m in per_seed]))
     if all("consistency" in m for m in per_seed):

@@ -57,6 +57,7 @@ class Estimator:
     anchor: VoAnchor | None = None
     scale_value: float | None = None
     scale_sigma: float = float("nan")  # standard error of scale_value (NaN when fixed by calibration)
+    scale_accepted_wide: bool = False  # accepted once the climb was over, sigma above max_rel_sigma (ScaleConfig.accept_after_s)
     scale_log: list[tuple[float, float, float]] = field(default_factory=list)  # (t, lambda, sigma) as applied
     fusing_since_s: float | None = None
     _frames: list[_ScaleFrame] = field(default_factory=list)
@@ -227,8 +228,10 @@ class Estimator:
         if self.anchor is None:
             self._frames.append(self._scale_frame(t_s, p_VC, R_VC, R_WB))
             if not self.scale.accepted():
-                c.unused += 1
-                return
+                if not self.scale.settled(t_s):
+                    c.unused += 1
+                    return
+                self.scale_accepted_wide = True
             self._apply_scale(t_s)
             self.anchor = self._anchor_at_first(segment)
             self._frames.clear()

@@ -269,7 +269,7 @@ def scale_summary(res: RunResult) -> dict:
     return {"estimate": est.scale_value if est.scale_value is not None else (lam if np.isfinite(lam) else None),
             "sigma": float(sig) if np.isfinite(sig) else None, "pairs": est.scale.n_used,
             "pairs_total": len(est.scale.pairs), "accepted": est.scale_value is not None,
-            "fusing_since_s": est.fusing_since_s}
+            "accepted_wide": est.scale_accepted_wide, "fusing_since_s": est.fusing_since_s}
 
 
 def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | None = None,

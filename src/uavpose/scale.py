@@ -96,3 +96,11 @@ class ScaleEstimator:
             return False
         lam, sig = self.estimate()
         return bool(lam > 0 and sig / lam <= self.cfg.max_rel_sigma)
+
+    def settled(self, t_s: float) -> bool:
+        """Not :meth:`accepted`, but ``n >= min_pairs``, lambda positive and no pair used for
+        ``accept_after_s`` before ``t_s`` (the climb is over): accept it as it is (ScaleConfig)."""
+        if self.cfg.accept_after_s <= 0.0 or self.n_used < self.cfg.min_pairs:
+            return False
+        lam, _ = self.estimate()
+        return bool(lam > 0 and t_s - self._used()[-1].t1_s >= self.cfg.accept_after_s)
