@@ -240,10 +240,10 @@ class Eskf:
         damped second-order process (smooth, as a VO's drift), the block ``[e, de/ds]`` of twice
         the size of ``sigma``. ``markov_horizontal=True``: in the horizontal distance (W's x-y)
         instead, a process that grows with forward travel only. ``path_scale=True``: a block
-        ``[psi (3), l]`` where ``l`` is a relative error of every step of the path (a VO's scale drift: a random walk of PSD ``q_psd``) and
-        ``psi`` the displacement error it has built up, ``psi <- psi + l dp`` over each step ``dp``
-        of the body in W (``p' = sum (1 + l_k) dp_k``: the scale of each increment, not of the
-        whole path)."""
+        ``[psi (3), l]`` where ``l`` is a relative error of every step of the path (a VO's scale
+        drift: a random walk of PSD ``q_psd``) and ``psi`` the displacement error it has built up,
+        ``psi <- psi + l dp`` over each step ``dp`` of the body in W (``p' = sum (1 + l_k) dp_k``:
+        the scale of each increment, not of the whole path)."""
         if any(b.name == name for b in self.aug):
             raise FilterError(f"state.{name}: already in the state")
         value = np.array(value, dtype=float)
@@ -297,9 +297,10 @@ class Eskf:
                            dist_h_m: float = 0.0) -> np.ndarray:
         """The augmented states over ``dt_s`` seconds, ``dist_m`` metres travelled (``dist_h_m`` of
         them horizontally) and the body's displacement ``disp_W``: random walks gain ``q dt``; a
-        Gauss-Markov block moves by its transition ``A(s)`` (nominal and covariance) and gains ``P_inf - A P_inf A^T`` (exact for a
-        stationary process; composes over batches); a path-scale block moves by
-        ``psi <- psi + l dp`` and gains the integrated walk's ``q [[dp dp^T dt/3, dp dt/2], [., dt]]``.
+        Gauss-Markov block moves by its transition ``A(s)`` (nominal and covariance) and gains
+        ``P_inf - A P_inf A^T`` (exact for a stationary process; composes over batches); a
+        path-scale block moves by ``psi <- psi + l dp`` and gains the integrated walk's
+        ``q [[dp dp^T dt/3, dp dt/2], [., dt]]``.
         ``P``'s core-augmented block has been propagated by the core Phi."""
         n = Idx.N
         P[n:, n:] += np.diag(self._aug_q) * dt_s
