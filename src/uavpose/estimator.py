@@ -326,12 +326,11 @@ class Estimator:
         track from the velocity's error, ``E[u u^T] = u u^T + var(a_v) c c^T`` with
         ``a_v = c.dv/|v|``: the noise frame ``[u, sqrt(var a_v) c]`` in W's x-y. No direction, no noise."""
         kf = self.kf
-        v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
-        speed = float(np.linalg.norm(v_h))
-        if speed <= 1e-6:
+        travel = self._horizontal_travel()
+        if travel is None:
             kf.set_markov_frame("vo_track", np.zeros((2, 2)))
             return
-        u = v_h[:2] / speed
+        u, speed = travel[0][:2], travel[1]
         c = np.array([-u[1], u[0]])
         vx = Idx.v.start
         spread = np.sqrt(max(float(c @ kf.P[vx:vx + 2, vx:vx + 2] @ c), 0.0)) / speed  # of v_x, v_y
@@ -406,6 +405,12 @@ class Estimator:
         R[3:6, 3:6] = np.diag(np.square(v.vo_white_theta_C_rad))
         return r, H, R
 
+    def _horizontal_travel(self) -> tuple[np.ndarray, float] | None:
+        """The filter's horizontal direction of travel u in W (3,) and speed; None while still."""
+        v_h = np.array([self.kf.x.v_WB[0], self.kf.x.v_WB[1], 0.0])
+        speed = float(np.linalg.norm(v_h))
+        return None if speed <= 1e-6 else (v_h / speed, speed)
+
     def _along_track_direction(self) -> tuple[np.ndarray, float, np.ndarray] | None:
         """The VO's along-track error, as the filter sees it: ``(u, speed, j)``, the horizontal
         direction of travel u in W, the horizontal speed, and the row j of the angle across the
@@ -420,11 +425,10 @@ class Estimator:
         a Gaussian (tests/test_demo.py: told the true direction, the VO NIS comes inside). The
         white along-track model only (vo_track_length_m 0)."""
         kf = self.kf
-        v_h = np.array([kf.x.v_WB[0], kf.x.v_WB[1], 0.0])
-        speed = float(np.linalg.norm(v_h))
-        if speed <= 1e-6:
+        travel = self._horizontal_travel()
+        if travel is None:
             return None
-        u = v_h / speed
+        u, speed = travel
         j = np.zeros(kf.P.shape[0])
         j[Idx.v] = np.array([-u[1], u[0], 0.0]) / speed
         j[kf.aug_slice("theta_WV")] = -kf.aug_x["theta_WV"][2]

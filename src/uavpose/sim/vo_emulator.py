@@ -109,6 +109,14 @@ def _slow_error_ms_W(p: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, sigma: n
     return grid_ms[at_pose].mean(axis=0)
 
 
+def _horizontal_travel(v_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The horizontal direction of travel (N, 3; zero while still) and speed (N,) of ``v_W``."""
+    v_h = v_W.copy()
+    v_h[:, 2] = 0.0
+    speed = np.linalg.norm(v_h, axis=1)
+    return np.divide(v_h, speed[:, None], out=np.zeros_like(v_h), where=speed[:, None] > 1e-6), speed
+
+
 def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> np.ndarray:
     """Per-frame std (N, 3) of the white along-track error, in V: along the horizontal direction
     of travel, ``pos_track_white_m * min(1, |v_h| / track_ref_speed_m_s)``.
@@ -117,10 +125,7 @@ def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> n
     focus of expansion sits in the image, parallax vanishes there); that error grows with the
     forward motion per frame and is absent in the vertical take-off, whose motion is across the
     optical axis (large parallax)."""
-    v_h = kin.v_W.copy()
-    v_h[:, 2] = 0.0
-    speed = np.linalg.norm(v_h, axis=1)
-    u = np.divide(v_h, speed[:, None], out=np.zeros_like(v_h), where=speed[:, None] > 1e-6)
+    u, speed = _horizontal_travel(kin.v_W)
     gain = cfg.pos_track_white_m * np.minimum(1.0, speed / cfg.track_ref_speed_m_s)
     return (u * gain[:, None]) @ R_WV  # R_WV^T (u gain), row-wise
 
@@ -132,10 +137,7 @@ def _along_track_markov(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig, rng
     direction of travel of the moment and kept in the map as the camera turns. It grows with
     forward travel only: still while hovering or climbing (the take-off's motion is across the
     optical axis). Smooth: a VO does not jump between frames 40 ms apart."""
-    v_h = kin.v_W.copy()
-    v_h[:, 2] = 0.0
-    speed = np.linalg.norm(v_h, axis=1)
-    u = np.divide(v_h, speed[:, None], out=np.zeros_like(v_h), where=speed[:, None] > 1e-6)
+    u, _ = _horizontal_travel(kin.v_W)
     c = np.column_stack([-u[:, 1], u[:, 0], np.zeros(len(u))])
     z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), u.shape)
     R_V_drive = np.einsum("ji,njk->nik", R_WV, np.stack([u, c, z], axis=2))  # R_WV^T [u c z]
