@@ -101,6 +101,8 @@ def parse_ns(text: str, time_unit: str) -> int:
         d = Decimal(text)
         if not d.is_finite():
             raise ValueError(f"non-finite time {text!r}")
+        if d.adjusted() > 30:  # before int(): '1e58555392' (one flipped byte) has 58 million digits, minutes to make
+            raise ValueError(f"time {text!r} out of range")
         value = int((d * 1_000_000_000 if time_unit == "s" else d).to_integral_value())
     if abs(value) > _MAX_ABS_NS:
         raise ValueError(f"time {text!r} out of range")
