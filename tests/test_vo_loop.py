@@ -183,11 +183,11 @@ def test_cli_simulate_images_and_demo_flags_are_wired(tmp_path, monkeypatch, cap
 
     calls = {}
     monkeypatch.setattr(vl, "write_asl_with_images",
-                        lambda ds, out: calls.setdefault("sim", (ds.name, out)) and {"imu": 1, "vo": 2, "frames": 3})
+                        lambda ds, out, overwrite=False: calls.setdefault("sim", (ds.name, out)) and {"imu": 1, "vo": 2, "frames": 3})
     assert cli.main(["simulate", "short-flight", "--out", str(tmp_path / "s"), "--images"]) == 0
     assert calls["sim"][0] == "sim-short-flight-seed0" and "3 rendered frames" in capsys.readouterr().out
 
-    def fake_run_demo(seeds, out, cfg, progress=None):
+    def fake_run_demo(seeds, out, cfg, progress=None, overwrite=False):
         calls["demo"] = cfg
         raise InputError("stop here")
 

@@ -31,8 +31,10 @@ from scipy.spatial.transform import Rotation, Slerp
 from .dataset import Dataset, MagStream, RangeStream, Truth
 from .errors import InputError
 from .geometry import quat_to_rot, rotation_with_z_along
-from .io import read_dataset, read_trajectory, write_asl
+from .io import read_dataset, read_trajectory
+from .io.asl_write import write_mav0
 from .io.atomic import atomic_write_text
+from .io.output_folder import check_output_path, output_folder
 from .sim.config import MagSimConfig, RangeSimConfig
 from .sim.sensors import simulate_mag, simulate_range
 from .sim.trajectory import Kinematics
@@ -151,10 +153,11 @@ def augment(input_path: str | Path, out_dir: str | Path, range: bool = True, mag
             gt: str | Path | None = None, overwrite: bool = False) -> dict:
     """Read ``input_path``, add SIMULATED streams from its truth (or ``gt``), write an ASL folder.
 
-    Writes ``out_dir/mav0/...`` atomically (:func:`uavpose.io.asl.write_asl`) and
-    ``out_dir/augment.json`` (the returned summary). The truth is written too
+    Writes ``out_dir/mav0/...`` and ``out_dir/augment.json`` (the returned summary) as one output
+    folder (:func:`uavpose.io.output_folder.output_folder`: never the input, nor inside or above it). The truth is written too
     (``state_groundtruth_estimate0``), so a later ``uavpose run out_dir`` finds it.
     """
+    check_output_path(out_dir, (input_path, gt), overwrite)
     ds = read_dataset(input_path)
     truth = truth_from_file(gt, ds.t0_ns) if gt is not None else ds.truth
     if truth is None:
@@ -162,6 +165,7 @@ def augment(input_path: str | Path, out_dir: str | Path, range: bool = True, mag
     aug, summary = augmented_dataset(ds, truth, range, mag, seed)
     summary.update({"input": str(input_path), "out": str(out_dir), "seed": int(seed),
                     "truth_source": str(gt) if gt is not None else "the recording's own"})
-    write_asl(aug, out_dir, overwrite=overwrite)
-    atomic_write_text(Path(out_dir) / "augment.json", json.dumps(summary, indent=2))
+    with output_folder(out_dir, (input_path, gt), overwrite) as tmp:
+        write_mav0(aug, tmp / "mav0")
+        atomic_write_text(tmp / "augment.json", json.dumps(summary, indent=2))
     return summary

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .errors import ConfigError, UavposeError
@@ -41,7 +43,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise ConfigError("demo: --slow-error map is a VO emulator setting; it does not go with --vo-frontend")
     cfg = frontend_demo_config() if args.vo_frontend else map_demo_config() if args.slow_error == "map" else DemoConfig()
     with _progress(len(seeds), "seeds") as bar:
-        result = run_demo(seeds, out, cfg, progress=lambda _s: bar.update(1))
+        result = run_demo(seeds, out, cfg, progress=lambda _s: bar.update(1), overwrite=args.overwrite)
     m = result.get("mean", result)
     title = f"paper-outdoor, seed {seeds[0]}" if len(seeds) == 1 else f"paper-outdoor, mean over seeds {seeds[0]}-{seeds[-1]}"
     vo_label = "VO front end (uavpose.vo on rendered frames)" if args.vo_frontend else "VO emulator"
@@ -86,12 +88,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.images:
         from .vo_loop import write_asl_with_images
 
-        n = write_asl_with_images(ds, Path(args.out))
+        n = write_asl_with_images(ds, Path(args.out), overwrite=args.overwrite)
         print(f"wrote {args.out}/mav0 ({n['imu']} IMU samples, {n['vo']} VO poses, {n['frames']} rendered frames in cam0)")
         return 0
     from .io.asl import write_asl
 
-    write_asl(ds, Path(args.out))
+    write_asl(ds, Path(args.out), overwrite=args.overwrite)
     print(f"wrote {args.out}/mav0 ({len(ds.imu)} IMU samples, {len(ds.vo) if ds.vo else 0} VO poses)")
     return 0
 
@@ -102,7 +104,7 @@ def cmd_vo(args: argparse.Namespace) -> int:
     if args.intrinsics is not None and len(args.intrinsics) not in (4, 8):
         raise UavposeError(f"--intrinsics: expected FX FY CX CY [K1 K2 P1 P2], got {len(args.intrinsics)} numbers")
     intr = args.camera if args.camera else (tuple(args.intrinsics) if args.intrinsics else None)
-    s = run_vo_folder(args.input, Path(args.out), intrinsics=intr, times=args.times)
+    s = run_vo_folder(args.input, Path(args.out), intrinsics=intr, times=args.times, overwrite=args.overwrite)
     ms = s["ms_total_mean"]
     print(f"frames read {s['frames_read']}, tracked {s['tracked']}, lost {s['lost']}, "
           f"not initialized {s['not_initialized']}, segments {s['segments']}")
@@ -192,12 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the VO emulator's errors: the slow error turning with the camera (default), or 'map': "
                         "built up in the map and a smooth along-track error, the filter told so (the matched "
                         "model of the consistency check)")
+    d.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
     d.set_defaults(func=cmd_demo)
     s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
     s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
     s.add_argument("--images", action="store_true", help="also render grey camera frames into cam0/ (25 Hz, 752x480 PNG)")
+    s.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
     s.set_defaults(func=cmd_simulate)
     v = sub.add_parser("vo", help="monocular visual odometry alone on an ASL folder (cam0) or a folder of images")
     v.add_argument("input", help="ASL folder (mav0/cam0) or a folder of images sorted by name")
@@ -207,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--intrinsics", nargs="+", type=float, metavar="V",
                     help="FX FY CX CY [K1 K2 P1 P2] (pinhole, radial-tangential)")
     v.add_argument("--times", help="frame times, seconds per line (else data.csv, times.txt or numeric file names)")
+    v.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
     v.set_defaults(func=cmd_vo)
     r = sub.add_parser("run", help="fuse a recording (ASL folder, ROS bag, ULog); write the run folder")
     r.add_argument("input", help="ASL folder, ROS 1 .bag, ROS 2 bag folder or PX4 .ulg")
@@ -219,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--calib", help="an ASL folder whose sensor.yaml files give the calibration (bags carry none)")
     r.add_argument("--align-window", nargs=2, type=float, metavar=("T0", "T1"),
                    help="static window for alignment, seconds since the first IMU stamp")
-    r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
     r.add_argument("--causal", action="store_true",
                    help="keep the causal output of the scale phase (no replay with the buffered VO poses)")
     r.add_argument("--vo-frontend", default="auto", choices=("auto", "on", "off"),
@@ -232,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--mag", action="store_true", help="add a simulated magnetometer (mag0)")
     a.add_argument("--gt", help="ground truth file when the recording has none")
     a.add_argument("--seed", type=int, default=0)
-    a.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    a.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
     a.set_defaults(func=cmd_augment)
     e = sub.add_parser("eval", help="compare trajectories with ground truth: ATE, RPE, Table 2")
     e.add_argument("est", nargs="+", help="estimated trajectories (TUM, EuRoC csv, KITTI, ORB-SLAM3)")
@@ -251,8 +256,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate(signum: int, _frame) -> None:
+    """SIGTERM ends a command as Ctrl-C does: what it was writing is removed, earlier results stay."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="uavpose: %(message)s")
     try:
         return int(args.func(args))

@@ -19,6 +19,7 @@ from .eskf import NominalState
 from .eval.consistency import anees_over_runs, gated_chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
 from .eval.report import write_report
 from .io.atomic import atomic_write_text
+from .io.output_folder import output_folder
 from .io.trajectory import Trajectory as IoTrajectory, write_tum
 from .pipeline import RunResult, run_pipeline
 from .run_output import write_innovations, write_scale, write_states
@@ -230,7 +231,8 @@ def mean_metrics(per_seed: list[dict], gate_probability: float | None = None) ->
     return mean
 
 
-def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = None, progress=None, report: bool = True) -> dict:
+def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = None, progress=None, report: bool = True,
+             overwrite: bool = False) -> dict:
     """Simulate and run every seed; write the run folder(s) when ``out_dir`` is given.
 
     One seed: ``out_dir/`` holds the run folder (trajectory.tum, metrics.json, config.yaml,
@@ -239,8 +241,16 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
     with the per-seed values and their mean. ``cfg.vo_frontend``: the VO poses come from
     :mod:`uavpose.vo` on frames rendered along the flight (:func:`uavpose.vo_loop.frontend_dataset`)
     instead of the emulator, and metrics.json gets a ``vo_frontend`` block (VO-alone Sim(3) ATE).
+    ``out_dir`` is written as one output folder (:func:`uavpose.io.output_folder.output_folder`):
+    an existing one is replaced only with ``overwrite``, and only when uavpose wrote it.
     """
-    cfg = cfg or DemoConfig()
+    if out_dir is None:
+        return _run_seeds(seeds, None, cfg or DemoConfig(), progress, report)
+    with output_folder(out_dir, overwrite=overwrite) as tmp:
+        return _run_seeds(seeds, tmp, cfg or DemoConfig(), progress, report)
+
+
+def _run_seeds(seeds: list[int], out_dir: Path | None, cfg: DemoConfig, progress, report: bool) -> dict:
     per_seed = []
     for seed in seeds:
         ds = simulate(cfg.scenario, seed, cfg.sim)

@@ -48,14 +48,9 @@ from .eval.trajectory import Trajectory
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
 from .io import read_dataset, read_trajectory
 from .io.assemble import to_seconds
-from .io.atomic import write_dir_atomically
+from .io.output_folder import output_folder
 from .pipeline import RunResult, run_pipeline
 from .run_output import write_run_folder
-
-
-def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())) and not overwrite:
-        raise InputError(f"{out_dir}: exists already and is not empty (pass --overwrite to replace it)")
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -286,8 +281,16 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     ``vo_frontend``: run :mod:`uavpose.vo` on the recording's cam0 frames and fuse its poses;
     None (default) does so when the recording has images and no VO (no ``vo`` file, no vo0).
     """
-    out_dir = Path(out_dir)
-    _check_out_dir(out_dir, overwrite)
+    inputs = (input_path, vo, gt, range_path, config_path, calib_path)
+    with output_folder(out_dir, inputs, overwrite) as tmp:
+        summary, write = _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format,
+                                         calib_path, replay, vo_frontend)
+        write(tmp)
+    return summary
+
+
+def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format, calib_path, replay,
+                    vo_frontend):
     calib = read_calibration(calib_path) if calib_path is not None else None
     ds = read_input(input_path, calib)
     sources = {"input": str(input_path)}
@@ -336,8 +339,7 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
         summary["metrics"] = metrics_blocks(truth_W, ds.truth, res)
         if res is not causal:
             summary["metrics"]["ate_se3_rmse_m_causal"] = metrics_blocks(truth_W, ds.truth, causal)["ate_se3_rmse_m"]
-    write_dir_atomically(out_dir, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W, mask))
-    return summary
+    return summary, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W, mask)
 
 
 def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunResult, dict | None]:

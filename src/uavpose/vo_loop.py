@@ -34,7 +34,7 @@ from .eval.alignment import Alignment, align
 from .eval.metrics import ate
 from .eval.trajectory import Trajectory
 from .geometry import quats_to_rots, rots_to_quats
-from .io.atomic import write_dir_atomically
+from .io.output_folder import output_folder
 from .io.png import encode_png_gray
 from .sim.render import World, make_world, render_frame
 from .vo import VoConfig, run_vo
@@ -219,14 +219,12 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
                           overwrite: bool = False) -> dict:
     """``ds`` as ``path/mav0/...`` (:func:`uavpose.io.asl_write.write_mav0`) plus rendered frames in
     ``cam0/data/<t_ns>.png`` and ``cam0/data.csv``, streamed (one frame in memory at a time).
-    Built in a temporary folder beside ``path`` and renamed into place. Returns counts."""
+    One output folder (:func:`uavpose.io.output_folder.output_folder`). Returns counts."""
     from .io.asl_write import write_mav0
     from .io.asl_yaml import camera_fields, sensor_yaml
 
     cfg = cfg or FrontendConfig()
     path = Path(path)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
-        raise InputError(f"{path}: exists already (pass overwrite=True to replace it)")
     lines = ["#timestamp [ns],filename"]
 
     def write(tmp: Path) -> None:
@@ -242,7 +240,8 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
         (cam0 / "sensor.yaml").write_text(sensor_yaml("camera", "camera (uavpose, rendered frames)", ds.calib.T_BC,
                                                       camera_fields(_camera(ds)), True))
 
-    write_dir_atomically(path, write)
+    with output_folder(path, overwrite=overwrite) as tmp:
+        write(tmp)
     return {"frames": len(lines) - 1, "imu": len(ds.imu), "vo": len(ds.vo) if ds.vo is not None else 0}
 
 

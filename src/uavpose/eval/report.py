@@ -19,6 +19,7 @@ import yaml
 from ..errors import InputError
 from ..geometry import quats_to_rots, rots_to_rpy
 from ..io.atomic import atomic_write_text
+from ..io.output_folder import MARKER, final_name
 from . import plots
 from .association import associate, associate_trajectories
 from .consistency import nis_summary
@@ -228,10 +229,10 @@ def build_context(run_dir: str | Path) -> dict:
                              note=None if config_text is not None else "config.yaml not available."))
     summary = read_json(run_dir / "summary.json") if (run_dir / "summary.json").exists() else None
     return {
-        "title": f"uavpose run report: {run_dir.name}",
+        "title": f"uavpose run report: {final_name(run_dir)}",
         "n_poses": len(est),
         "t_span": float(est.t_s[-1] - est.t_s[0]),
-        "files": sorted(p.name for p in run_dir.iterdir() if p.is_file() and p.name != "report.html"),
+        "files": sorted(p.name for p in run_dir.iterdir() if p.is_file() and p.name not in ("report.html", MARKER)),
         "summary": summary,
         "sections": sections,
     }

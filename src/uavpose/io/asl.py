@@ -26,7 +26,7 @@ from ..dataset import Calibration, Dataset
 from ..errors import InputError
 from ..geometry import pose_inv
 from .asl_write import write_mav0
-from .atomic import write_dir_atomically
+from .output_folder import output_folder
 from .assemble import NsStreams, build_dataset
 from .asl_yaml import imu_noise, load_yaml, matrix4, number, read_camera_yaml
 from .checks import check_acc, check_gyro, check_mag, count_gaps, mag_factor_to_ut, unit_quaternion_rows
@@ -257,15 +257,12 @@ def _read_images(cam0: Path, reports: dict) -> dict:
 
 
 def write_asl(ds: Dataset, path: str | Path, overwrite: bool = False) -> Path:
-    """Write ``ds`` as ``path/mav0/...`` atomically (built in a temporary folder, then renamed).
-
-    An existing ``path`` is an error unless ``overwrite``. Returns the ``mav0`` folder.
-    """
+    """Write ``ds`` as ``path/mav0/...`` as one output folder (:func:`uavpose.io.output_folder.output_folder`:
+    built under a temporary name, then swapped in; an existing folder is replaced only with
+    ``overwrite`` and only when uavpose wrote it). Returns the ``mav0`` folder."""
     path = Path(path)
-    occupied = path.exists() and (not path.is_dir() or any(path.iterdir()))
-    if occupied and not overwrite:
-        raise InputError(f"{path}: exists already (pass overwrite=True to replace it)")
-    write_dir_atomically(path, lambda tmp: write_mav0(ds, tmp / "mav0"))
+    with output_folder(path, overwrite=overwrite) as tmp:
+        write_mav0(ds, tmp / "mav0")
     return path / "mav0"
 
 

@@ -18,6 +18,7 @@ from ..dataset import CameraModel, VoStream
 from ..errors import InputError
 from ..geometry import rot_to_quat
 from ..io.atomic import atomic_write_text
+from ..io.output_folder import check_output_path, output_folder
 from .config import VoConfig
 from .tracking import TrackingState, VisualOdometry
 
@@ -166,15 +167,19 @@ def tum_lines(stream: VoStream, t0_ns: int) -> str:
 
 def run_vo_folder(input_path: str | Path, out_dir: str | Path, camera: CameraModel | None = None,
                   intrinsics: str | Path | tuple | None = None, times=None,
-                  config: VoConfig | None = None) -> dict:
+                  config: VoConfig | None = None, overwrite: bool = False) -> dict:
     """VO over an ASL folder's cam0 (data.csv + data/*) or a folder of images sorted by name.
 
-    Writes ``out_dir/vo.tum`` and ``out_dir/vo_summary.json`` atomically; returns the summary.
+    Writes ``out_dir/vo.tum`` and ``out_dir/vo_summary.json`` as one output folder
+    (:func:`uavpose.io.output_folder.output_folder`); returns the summary.
     ``intrinsics``: a sensor.yaml, a KITTI calib.txt or (fx, fy, cx, cy[, k1, k2, p1, p2]).
     ``times``: a file of seconds per line or an array [s]; else cam0/data.csv, a times.txt beside the
     images or numeric (ns) file names.
     """
     folder = Path(input_path)
+    inputs = (folder, times if isinstance(times, (str, Path)) else None,
+              intrinsics if isinstance(intrinsics, (str, Path)) else None)
+    check_output_path(out_dir, inputs, overwrite)
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder")
     cam0 = _cam0_dir(folder)
@@ -192,7 +197,7 @@ def run_vo_folder(input_path: str | Path, out_dir: str | Path, camera: CameraMod
     stream, summary = run_vo(image_frames(files, t_ns), cam, config)
     summary["segment_of_tracked"] = {str(s): int((stream.segment == s).sum()) for s in np.unique(stream.segment)}
     summary["input"] = str(folder)
-    out = Path(out_dir)
-    atomic_write_text(out / "vo.tum", tum_lines(stream, int(t_ns[0])))
-    atomic_write_text(out / "vo_summary.json", json.dumps(summary, indent=2) + "\n")
+    with output_folder(out_dir, inputs, overwrite) as out:
+        atomic_write_text(out / "vo.tum", tum_lines(stream, int(t_ns[0])))
+        atomic_write_text(out / "vo_summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
