@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from uavpose.eskf import Eskf, NominalState
-from uavpose.demo import DemoConfig, map_demo_config
+from uavpose.filter.eskf import Eskf, NominalState
+from uavpose.app.demo import DemoConfig, map_demo_config
 from uavpose.pipeline import run_pipeline
 from uavpose.sim.scenarios import simulate
 

@@ -19,7 +19,7 @@ from uavpose.align import (
 from uavpose.config import Config
 from uavpose.dataset import ImuStream, MagStream
 from uavpose.errors import InputError
-from uavpose.eskf import Idx
+from uavpose.filter.eskf import Idx
 from uavpose.geometry import quat_to_rot, rot_to_rpy, rpy_to_rot, so3_log, wrap_angle
 
 CFG = Config()

@@ -1,4 +1,4 @@
-"""uavpose.augment: SIMULATED range and magnetometer from a recording's ground truth."""
+"""uavpose.app.augment: SIMULATED range and magnetometer from a recording's ground truth."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from uavpose.augment import augment, augmented_dataset, downward_T_BR, interpolate_poses
+from uavpose.app.augment import augment, augmented_dataset, downward_T_BR, interpolate_poses
 from uavpose.dataset import Calibration, Dataset, ImuStream, Truth
 from uavpose.errors import InputError
 from uavpose.geometry import quat_to_rot, rots_to_quats, rpy_to_rot

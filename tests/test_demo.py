@@ -13,7 +13,7 @@ import pytest
 
 from uavpose.cli import main
 from uavpose.config import Config
-from uavpose.demo import DemoConfig, run_demo
+from uavpose.app.demo import DemoConfig, run_demo
 from uavpose.eval.table2 import PAPER_TABLE2
 
 FUSED_BOUND = {ax: PAPER_TABLE2["fused"][ax]["rmse"] for ax in ("x", "y", "roll", "pitch", "yaw")}
@@ -120,7 +120,7 @@ def test_cli_bad_seed_range_is_one_line_error(capsys):
 
 @pytest.fixture(scope="module")
 def map_seeds10():
-    from uavpose.demo import map_demo_config
+    from uavpose.app.demo import map_demo_config
 
     return run_demo(list(range(10)), None, map_demo_config(), report=False)["mean"]
 
@@ -166,7 +166,7 @@ def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
     variance, heavy in the tails (VO NIS 5.82 against 5.94-6.02, 0.9 % of the updates gated).
     Told that direction and the true speed (no leak), the same filter on the same 10 flights has
     its VO NIS inside the bounds and a Gaussian's share gated."""
-    from uavpose.demo import consistency, consistency_over_seeds, map_demo_config
+    from uavpose.app.demo import consistency, consistency_over_seeds, map_demo_config
     from uavpose.estimator import Estimator
     from uavpose.pipeline import run_pipeline
     from uavpose.sim.scenarios import simulate

@@ -11,7 +11,7 @@ from scipy.stats import chi2
 
 from uavpose.config import ImuConfig
 from uavpose.errors import FilterError, InputError
-from uavpose.eskf import (
+from uavpose.filter.eskf import (
     Eskf,
     Idx,
     NominalState,
@@ -22,7 +22,7 @@ from uavpose.eskf import (
     reset_jacobian,
 )
 from uavpose.geometry import quat_normalize, quat_to_rot, quats_to_rots, right_jacobian, so3_exp, so3_log
-from uavpose.ins import Increments, InsState, ins_step
+from uavpose.filter.ins import Increments, InsState, ins_step
 from uavpose.sim.trajectory import constant_rate
 
 G_W = np.array([0.0, 0.0, -9.81])
@@ -557,7 +557,7 @@ def test_update_injects_augmented_states_and_drop_marginalizes() -> None:
 
 
 def test_second_order_markov_block_keeps_its_stationary_covariance_and_composes() -> None:
-    from uavpose.eskf import _markov_transition
+    from uavpose.filter.eskf import _markov_transition
 
     sigma, L = np.array([0.5, 0.2, 1.0]), 30.0
     A, Pinf = _markov_transition(2, sigma, L, 7.0)

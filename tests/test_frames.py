@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from uavpose.frames import R_WV_from_frame, VoAnchor
+from uavpose.aiding.vo_frame import R_WV_from_frame, VoAnchor
 from uavpose.geometry import make_pose
 
 

@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 from uavpose.dataset import Dataset
 from uavpose.errors import InputError
 from uavpose.geometry import quat_to_rot, quat_wxyz_to_xyzw, so3_log
-from uavpose.ins import Increments, InsState, ins_step, propagate_ins
+from uavpose.filter.ins import Increments, InsState, ins_step, propagate_ins
 from uavpose.sim.trajectory import circle, coning, constant_rate
 
 G_W = np.array([0.0, 0.0, -9.81])

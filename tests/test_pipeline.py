@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from uavpose.config import Config, VisionConfig
-from uavpose.eskf import NominalState
+from uavpose.filter.eskf import NominalState
 from uavpose.eval.consistency import chi2_bounds, nees, state_error_vector
 from uavpose.pipeline import run_pipeline
 from uavpose.sim.scenarios import default_config, simulate
@@ -174,7 +174,7 @@ def _markov_run(scenario="short-flight", seed=0, slow_frame="camera", track_leng
 
 def _perturbed_residual(est, p_VC, R_VC, i, eps):
     """The markov model's residual with error-state component i moved by eps (core or augmented)."""
-    from uavpose.eskf import Idx, inject
+    from uavpose.filter.eskf import Idx, inject
     from uavpose.geometry import so3_exp
 
     kf = est.kf
@@ -241,7 +241,7 @@ def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_
     """scale.max_rel_sigma out of reach (as for a VO that initializes late in the take-off): with
     accept_after_s the VO is fused from a few seconds after the climb's last pair, with the
     take-off's lambda as it is, and the summary says so; without it the VO is never fused."""
-    from uavpose.run import scale_summary
+    from uavpose.app.run import scale_summary
 
     ds = simulate("short-flight", 0)
     out = {}

@@ -1,4 +1,4 @@
-"""uavpose.run / ``uavpose run``: the real EuRoC V1_01 IMU with a synthetic monocular VO and a
+"""uavpose.app.run / ``uavpose run``: the real EuRoC V1_01 IMU with a synthetic monocular VO and a
 SIMULATED range, bags equal to the folder, and bad input at the command line."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from uavpose.align import StaticWindow
-from uavpose.augment import augment
+from uavpose.app.augment import augment
 from uavpose.cli import main
 from uavpose.dataset import Calibration, Dataset, ImuStream
 from uavpose.eval.run_files import STATE_COLUMNS, read_csv_columns
@@ -19,7 +19,7 @@ from uavpose.io import read_asl, read_trajectory, write_asl
 from uavpose.io.rosbag_write import write_bag
 from uavpose.io.trajectory import Trajectory
 from uavpose.io.trajectory import write_tum as write_tum_file
-from uavpose.run import range_axis_from_gravity, run_recording, vo_from_file
+from uavpose.app.run import range_axis_from_gravity, run_recording, vo_from_file
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 V101 = DATA / "euroc_V1_01"

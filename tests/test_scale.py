@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import t as student_t
 
 from uavpose.config import ScaleConfig
-from uavpose.scale import ScaleEstimator, wls_scale
+from uavpose.aiding.scale import ScaleEstimator, wls_scale
 
 LAMBDA = 18.265  # the paper's outdoor scale
 SEED = 9

@@ -1,4 +1,4 @@
-"""The VO front end in the loop (uavpose.vo_loop): frames, rendering, the VO stream in the pipeline,
+"""The VO front end in the loop (uavpose.sim.frontend_loop): frames, rendering, the VO stream in the pipeline,
 images on disk, the CLI wiring, and (slow) the paper demo with the front end."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ import pytest
 
 from uavpose import cli
 from uavpose.dataset import ImageStream
-from uavpose.demo import frontend_demo_config, run_demo
+from uavpose.app.demo import frontend_demo_config, run_demo
 from uavpose.errors import InputError
 from uavpose.geometry import quat_to_rot
 from uavpose.io.asl import read_asl
 from uavpose.pipeline import run_pipeline
-from uavpose.run import frontend_vo
+from uavpose.app.run import frontend_vo
 from uavpose.sim.scenarios import simulate
-from uavpose.vo_loop import (FrontendConfig, camera_poses, frame_indices, frontend_dataset, frontend_world,
+from uavpose.sim.frontend_loop import (FrontendConfig, camera_poses, frame_indices, frontend_dataset, frontend_world,
                              render_frames, run_frontend, vo_alone_accuracy, write_asl_with_images)
 
 
@@ -119,7 +119,7 @@ def test_frontend_stream_feeds_the_pipeline(short, takeoff_vo):
 
 
 def test_frontend_dataset_replaces_the_emulator(short, monkeypatch):
-    import uavpose.vo_loop as vl
+    import uavpose.sim.frontend_loop as vl
 
     cut = frame_indices(short, FrontendConfig())[:40]
     monkeypatch.setattr(vl, "frame_indices", lambda ds, cfg: cut)
@@ -178,8 +178,8 @@ def test_cli_vo_on_a_folder_of_images(short, tmp_path, capsys):
 
 
 def test_cli_simulate_images_and_demo_flags_are_wired(tmp_path, monkeypatch, capsys):
-    import uavpose.demo as demo
-    import uavpose.vo_loop as vl
+    import uavpose.app.demo as demo
+    import uavpose.sim.frontend_loop as vl
 
     calls = {}
     monkeypatch.setattr(vl, "write_asl_with_images",
@@ -220,7 +220,7 @@ ATE_SHORT_RUN_M = 0.10
 def test_simulate_images_then_run_with_the_frontend(short, tmp_path):
     """`uavpose simulate short-flight --images` then `uavpose run --vo-frontend on`: the product chain
     through PNG files (cam0), with the emulator's vo0 ignored."""
-    from uavpose.run import run_recording
+    from uavpose.app.run import run_recording
 
     write_asl_with_images(short, tmp_path / "rec")
     s = run_recording(tmp_path / "rec", tmp_path / "out", vo_frontend=True)

@@ -16,7 +16,7 @@ import numpy as np
 from .config import AlignConfig, Config
 from .dataset import ImuStream, MagStream
 from .errors import InputError
-from .eskf import Eskf, Idx, NominalState
+from .filter.eskf import Eskf, Idx, NominalState
 from .geometry import rot_to_quat
 from .models.mag import mag_heading_model
 from .models.zupt import fixed_position_model, zero_velocity_model

@@ -34,7 +34,7 @@ def _progress(total: int, unit: str):
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import DemoConfig, frontend_demo_config, map_demo_config, run_demo, summary_rows
+    from .app.demo import DemoConfig, frontend_demo_config, map_demo_config, run_demo, summary_rows
     from .eval.table2 import format_table2
 
     seeds = _seeds(args)
@@ -86,7 +86,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     ds = simulate(args.scenario, args.seed)
     if args.images:
-        from .vo_loop import write_asl_with_images
+        from .sim.frontend_loop import write_asl_with_images
 
         n = write_asl_with_images(ds, Path(args.out), overwrite=args.overwrite)
         print(f"wrote {args.out}/mav0 ({n['imu']} IMU samples, {n['vo']} VO poses, {n['frames']} rendered frames in cam0)")
@@ -118,7 +118,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     from .eval.compare import compare, format_comparison
     from .io.atomic import atomic_write_text
-    from .run import read_camera_extrinsic
+    from .app.run import read_camera_extrinsic
 
     if args.labels and len(args.labels) != len(args.est):
         raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
@@ -140,7 +140,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .run import run_recording
+    from .app.run import run_recording
 
     s = run_recording(args.input, Path(args.out), vo=args.vo, gt=args.gt, range_path=args.range,
                       config_path=args.config, align_window=tuple(args.align_window) if args.align_window else None,
@@ -169,7 +169,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_augment(args: argparse.Namespace) -> int:
-    from .augment import augment
+    from .app.augment import augment
 
     if not (args.range or args.mag):
         raise UavposeError("augment: give --range and/or --mag")

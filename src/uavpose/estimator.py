@@ -12,13 +12,13 @@ from .align import AlignmentResult
 from .config import Config
 from .dataset import Calibration
 from .errors import ConfigError, InputError
-from .eskf import Eskf, Idx, check_unit_quaternion
-from .frames import R_WV_from_frame, VoAnchor
+from .filter.eskf import Eskf, Idx, check_unit_quaternion
+from .aiding.vo_frame import R_WV_from_frame, VoAnchor
 from .geometry import quat_to_rot, right_jacobian, skew, so3_exp, so3_log
 from .models.mag import mag_heading_model
 from .models.range_height import range_height_model, tilt_cosine
 from .models.visual_pose import visual_pose_model, vo_to_world
-from .scale import ScaleEstimator
+from .aiding.scale import ScaleEstimator
 
 
 @dataclass

@@ -16,7 +16,7 @@ from .align import AlignmentResult, StaticWindow, find_static_window, fine_align
 from .config import Config
 from .dataset import Dataset
 from .errors import FilterError
-from .eskf import Eskf, Idx
+from .filter.eskf import Eskf, Idx
 from .estimator import Estimator, StreamCounts
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats
 from .models.range_height import tilt_cosine

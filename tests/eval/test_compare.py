@@ -86,7 +86,7 @@ def test_orbslam2_camera_poses_against_euroc_body_truth():
     note in the data README; 5.9 deg with --camera)."""
     from eval_helpers import EUROC
 
-    from uavpose.run import read_camera_extrinsic
+    from uavpose.app.run import read_camera_extrinsic
 
     est = peer_path("orbslam2_stereo.tum")
     vicon2gt = EUROC / "groundtruth_alternatives" / "openvins_vicon2gt_V1_01_easy.csv"

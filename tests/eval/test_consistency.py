@@ -8,7 +8,7 @@ from eval_helpers import synthetic_trajectory
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from uavpose.eskf import Innovation
+from uavpose.filter.eskf import Innovation
 from uavpose.errors import InputError
 from uavpose.eval.consistency import (
     chi2_bounds,

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from uavpose.eskf import Idx, NominalState, inject
+from uavpose.filter.eskf import Idx, NominalState, inject
 
 
 def numeric_h(fn, x: NominalState, eps: float = 1e-6) -> np.ndarray:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uavpose.align import world_field_direction
-from uavpose.eskf import Idx, NominalState
+from uavpose.filter.eskf import Idx, NominalState
 from uavpose.geometry import quat_to_rot, rot_to_quat, rpy_to_rot
 from uavpose.models.mag import mag_heading_model
 from model_jacobian import numeric_h

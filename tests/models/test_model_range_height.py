@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uavpose.eskf import Idx, NominalState
+from uavpose.filter.eskf import Idx, NominalState
 from uavpose.geometry import make_pose, quat_to_rot, rot_to_quat, rpy_to_rot
 from uavpose.models.range_height import range_height_model, tilt_cosine
 from model_jacobian import numeric_h

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uavpose.eskf import Idx, NominalState, inject
+from uavpose.filter.eskf import Idx, NominalState, inject
 from uavpose.geometry import make_pose, pose_inv, quat_to_rot, rot_to_quat, rpy_to_rot, so3_exp
 from uavpose.models.visual_pose import visual_pose_model, vo_to_world
 from model_jacobian import numeric_h

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uavpose.eskf import Idx, NominalState, inject
+from uavpose.filter.eskf import Idx, NominalState, inject
 from uavpose.geometry import quat_normalize
 from uavpose.models.zupt import fixed_position_model, zero_velocity_model
 from model_jacobian import numeric_h

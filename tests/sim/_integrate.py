@@ -1,4 +1,4 @@
-"""A simple strapdown integrator for the simulator's consistency tests (independent of uavpose.ins)."""
+"""A simple strapdown integrator for the simulator's consistency tests (independent of uavpose.filter.ins)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..eskf import Idx, NominalState
+from ..filter.eskf import Idx, NominalState
 from ..geometry import quat_to_rot, skew, wrap_angle
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..eskf import Idx, NominalState
+from ..filter.eskf import Idx, NominalState
 from ..geometry import quat_to_rot, skew
 
 E_Z = np.array([0.0, 0.0, 1.0])

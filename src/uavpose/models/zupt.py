@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..eskf import Idx, NominalState
+from ..filter.eskf import Idx, NominalState
 
 
 def zero_velocity_model(x: NominalState, sigma_m_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

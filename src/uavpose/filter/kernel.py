@@ -1,7 +1,7 @@
-"""Compiled batch prediction: the hot loop (IMU mechanization + covariance) of :mod:`uavpose.eskf`.
+"""Compiled batch prediction: the hot loop (IMU mechanization + covariance) of :mod:`uavpose.filter.eskf`.
 
-The same mathematics as :func:`uavpose.ins.ins_step`, :func:`uavpose.eskf.error_jacobians`,
-:func:`uavpose.eskf.discretize` and :func:`uavpose.eskf.covariance_step` (the readable reference,
+The same mathematics as :func:`uavpose.filter.ins.ins_step`, :func:`uavpose.filter.eskf.error_jacobians`,
+:func:`uavpose.filter.eskf.discretize` and :func:`uavpose.filter.eskf.covariance_step` (the readable reference,
 which the tests compare with this to 1e-12), written as explicit loops for numba. The structure of
 F is used: ``Phi P Phi^T`` is formed blockwise-sparse instead of with dense 15x15 products.
 Without numba the same code runs as plain Python (slow, but identical).

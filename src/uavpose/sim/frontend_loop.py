@@ -28,16 +28,16 @@ from typing import Iterator
 
 import numpy as np
 
-from .dataset import CameraModel, Dataset, ImageStream, VoStream
-from .errors import InputError
-from .eval.alignment import Alignment, align
-from .eval.metrics import ate
-from .eval.trajectory import Trajectory
-from .geometry import quats_to_rots, rots_to_quats
-from .io.output_folder import output_folder
-from .io.png import encode_png_gray
-from .sim.render import World, make_world, render_frame
-from .vo import VoConfig, run_vo
+from ..dataset import CameraModel, Dataset, ImageStream, VoStream
+from ..errors import InputError
+from ..eval.alignment import Alignment, align
+from ..eval.metrics import ate
+from ..eval.trajectory import Trajectory
+from ..geometry import quats_to_rots, rots_to_quats
+from ..io.output_folder import output_folder
+from ..io.png import encode_png_gray
+from .render import World, make_world, render_frame
+from ..vo import VoConfig, run_vo
 
 _STREAM_RENDER = 5  # the renderer's noise generator: SeedSequence([seed, 5]) (the sensors use 1-4)
 
@@ -220,8 +220,8 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
     """``ds`` as ``path/mav0/...`` (:func:`uavpose.io.asl_write.write_mav0`) plus rendered frames in
     ``cam0/data/<t_ns>.png`` and ``cam0/data.csv``, streamed (one frame in memory at a time).
     One output folder (:func:`uavpose.io.output_folder.output_folder`). Returns counts."""
-    from .io.asl_write import write_mav0
-    from .io.asl_yaml import camera_fields, sensor_yaml
+    from ..io.asl_write import write_mav0
+    from ..io.asl_yaml import camera_fields, sensor_yaml
 
     cfg = cfg or FrontendConfig()
     path = Path(path)
@@ -247,7 +247,7 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
 
 def vo_from_images(images: ImageStream, camera: CameraModel, config: VoConfig | None = None) -> tuple[VoStream, dict]:
     """The front end over a dataset's own frames (paths or in-memory), on the dataset's clock."""
-    from .vo.run import image_frames
+    from ..vo.run import image_frames
 
     if images.paths is not None:
         t_ns = np.round((images.t_s - images.t_s[0]) * 1e9).astype(np.int64)

@@ -14,10 +14,10 @@ import numpy as np
 import scipy.linalg
 from scipy.stats import chi2
 
-from . import eskf_kernel
-from .config import ImuConfig
-from .errors import FilterError, InputError
-from .geometry import quat_exp, quat_mul, quat_to_rot, skew
+from . import kernel as eskf_kernel
+from ..config import ImuConfig
+from ..errors import FilterError, InputError
+from ..geometry import quat_exp, quat_mul, quat_to_rot, skew
 from .ins import Increments, InsState, ins_step
 
 

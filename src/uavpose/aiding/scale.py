@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import ScaleConfig
+from ..config import ScaleConfig
 
 
 def wls_scale(z: np.ndarray, h: np.ndarray, w: np.ndarray) -> tuple[float, float]:

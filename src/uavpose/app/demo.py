@@ -11,21 +11,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config, VisionConfig, dump_yaml
-from .dataset import Dataset
-from .eval.table2 import AXES, STATS, table2_blocks
-from .eval.trajectory import Trajectory
-from .eskf import NominalState
-from .eval.consistency import anees_over_runs, gated_chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
-from .eval.report import write_report
-from .io.atomic import atomic_write_text
-from .io.output_folder import output_folder
-from .io.trajectory import Trajectory as IoTrajectory, write_tum
-from .pipeline import RunResult, run_pipeline
-from .run_output import write_innovations, write_scale, write_states
-from .sim.config import TRACK_LENGTH_M, RangeSimConfig, SimConfig
-from .sim.scenarios import default_config, simulate
-from .vo_loop import FrontendConfig, frontend_dataset, frontend_metrics
+from ..config import Config, VisionConfig, dump_yaml
+from ..dataset import Dataset
+from ..eval.table2 import AXES, STATS, table2_blocks
+from ..eval.trajectory import Trajectory
+from ..filter.eskf import NominalState
+from ..eval.consistency import anees_over_runs, gated_chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
+from ..eval.report import write_report
+from ..io.atomic import atomic_write_text
+from ..io.output_folder import output_folder
+from ..io.trajectory import Trajectory as IoTrajectory, write_tum
+from ..pipeline import RunResult, run_pipeline
+from .run_folder import write_innovations, write_scale, write_states
+from ..sim.config import TRACK_LENGTH_M, RangeSimConfig, SimConfig
+from ..sim.scenarios import default_config, simulate
+from ..sim.frontend_loop import FrontendConfig, frontend_dataset, frontend_metrics
 
 
 @dataclass(frozen=True)
@@ -239,7 +239,7 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
     states.csv, innovations.csv, scale*.csv, groundtruth.tum, summary.json, report.html).
     Several: one such sub-folder per seed, and ``metrics.json`` and ``config.yaml`` at the top
     with the per-seed values and their mean. ``cfg.vo_frontend``: the VO poses come from
-    :mod:`uavpose.vo` on frames rendered along the flight (:func:`uavpose.vo_loop.frontend_dataset`)
+    :mod:`uavpose.vo` on frames rendered along the flight (:func:`uavpose.sim.frontend_loop.frontend_dataset`)
     instead of the emulator, and metrics.json gets a ``vo_frontend`` block (VO-alone Sim(3) ATE).
     ``out_dir`` is written as one output folder (:func:`uavpose.io.output_folder.output_folder`):
     an existing one is replaced only with ``overwrite``, and only when uavpose wrote it.

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import make_pose
+from ..geometry import make_pose
 
 
 def R_WV_from_frame(R_WB: np.ndarray, R_BC: np.ndarray, R_VC: np.ndarray) -> np.ndarray:

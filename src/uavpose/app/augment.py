@@ -28,16 +28,16 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from .dataset import Dataset, MagStream, RangeStream, Truth
-from .errors import InputError
-from .geometry import quat_to_rot, rotation_with_z_along
-from .io import read_dataset, read_trajectory
-from .io.asl_write import write_mav0
-from .io.atomic import atomic_write_text
-from .io.output_folder import check_output_path, output_folder
-from .sim.config import MagSimConfig, RangeSimConfig
-from .sim.sensors import simulate_mag, simulate_range
-from .sim.trajectory import Kinematics
+from ..dataset import Dataset, MagStream, RangeStream, Truth
+from ..errors import InputError
+from ..geometry import quat_to_rot, rotation_with_z_along
+from ..io import read_dataset, read_trajectory
+from ..io.asl_write import write_mav0
+from ..io.atomic import atomic_write_text
+from ..io.output_folder import check_output_path, output_folder
+from ..sim.config import MagSimConfig, RangeSimConfig
+from ..sim.sensors import simulate_mag, simulate_range
+from ..sim.trajectory import Kinematics
 
 MOUNT_OFFSET_M = 0.3  # sensor height above the ground at the lowest truth pose [m] (> range min 0.2 m)
 _STREAM_RANGE, _STREAM_MAG = 101, 102  # rng stream ids, apart from the simulator's

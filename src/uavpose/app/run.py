@@ -35,34 +35,34 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .align import StaticWindow, find_static_window
+from ..align import StaticWindow, find_static_window
 from .augment import interpolate_poses, truth_from_file
-from .config import Config, load_yaml
-from .dataset import Calibration, Dataset, RangeStream, Truth, VoStream
-from .errors import InputError
-from .eval.alignment import align
-from .eval.association import associate_trajectories
-from .eval.metrics import ate
-from .eval.table2 import table2_blocks
-from .eval.trajectory import Trajectory
-from .geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
-from .io import read_dataset, read_trajectory
-from .io.assemble import to_seconds
-from .io.output_folder import output_folder
-from .pipeline import RunResult, run_pipeline
-from .run_output import write_run_folder
+from ..config import Config, load_yaml
+from ..dataset import Calibration, Dataset, RangeStream, Truth, VoStream
+from ..errors import InputError
+from ..eval.alignment import align
+from ..eval.association import associate_trajectories
+from ..eval.metrics import ate
+from ..eval.table2 import table2_blocks
+from ..eval.trajectory import Trajectory
+from ..geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
+from ..io import read_dataset, read_trajectory
+from ..io.assemble import to_seconds
+from ..io.output_folder import output_folder
+from ..pipeline import RunResult, run_pipeline
+from .run_folder import write_run_folder
 
 
 def read_calibration(path: str | Path) -> Calibration:
     """The calibration of an ASL folder (``sensor.yaml`` files; data files optional)."""
-    from .io.asl import read_asl
+    from ..io.asl import read_asl
 
     return read_asl(path, images=False, require_imu=False).calib
 
 
 def read_camera_extrinsic(path: str | Path) -> np.ndarray:
     """``T_BC`` from a Kalibr camchain yaml (its cam0) or an ASL folder's ``cam0/sensor.yaml``."""
-    from .io.kalibr import read_kalibr_camchain
+    from ..io.kalibr import read_kalibr_camchain
 
     p = Path(path)
     if p.is_dir():
@@ -77,7 +77,7 @@ def read_camera_extrinsic(path: str | Path) -> np.ndarray:
 
 def read_input(input_path: str | Path, calib: Calibration | None) -> Dataset:
     """The recording; ``calib`` (when given) replaces what the recording carries."""
-    from .io import dataset_format
+    from ..io import dataset_format
 
     path = Path(input_path)
     if not path.exists():
@@ -103,7 +103,7 @@ def vo_from_file(path: str | Path, t0_ns: int, fmt: str = "auto") -> tuple[VoStr
 
 def frontend_vo(ds: Dataset) -> tuple[Dataset, dict]:
     """``ds`` with its VO from :mod:`uavpose.vo` on its own frames (``cam0``), and the VO summary."""
-    from .vo_loop import vo_from_images
+    from ..sim.frontend_loop import vo_from_images
 
     if ds.images is None or len(ds.images) == 0:
         raise InputError(f"{ds.name}: --vo-frontend needs camera frames (cam0), the recording has none")
@@ -118,7 +118,7 @@ def frontend_vo(ds: Dataset) -> tuple[Dataset, dict]:
 
 def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, dict]:
     """An ASL ``range0`` folder (or its ``data.csv``): stream, sensor.yaml content, read report."""
-    from .io.asl import read_range_folder
+    from ..io.asl import read_range_folder
 
     p = Path(path)
     folder = p.parent if p.is_file() else p
@@ -209,7 +209,7 @@ def metrics_blocks(truth_W: Trajectory, truth: Truth, res: RunResult) -> dict:
     out["ate_se3_rmse_m"] = a["trans"]["rmse"]
     out["ate_se3"] = a
     out["ate_associated_poses"] = len(est_a)
-    out["truth_frame"] = "truth moved into W by position and yaw at the filter's first output (uavpose.run docstring)"
+    out["truth_frame"] = "truth moved into W by position and yaw at the filter's first output (uavpose.app.run docstring)"
     return out
 
 
@@ -309,7 +309,7 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
         stream, sensor, rep = range_from_folder(range_path, ds.t0_ns)
         kw = {}
         if "T_BS" in sensor:
-            from .io.asl_yaml import matrix4
+            from ..io.asl_yaml import matrix4
 
             kw["T_BR"] = matrix4(sensor["T_BS"], f"{range_path}: T_BS")
         for key, field in (("min_range", "range_min_m"), ("max_range", "range_max_m")):
@@ -351,7 +351,7 @@ def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunRes
     ``T_WV``) gives the output before ``fusing_since_s``; from then on the first (causal) pass is
     kept, with its later re-estimates of the scale. Rows so replaced carry ``flag_replayed``. The
     counts, scale and innovations in the summary are the causal pass's."""
-    from .run_output import scale_in_use
+    from .run_folder import scale_in_use
 
     est = res.estimator
     if est.fusing_since_s is None or est.anchor is None or est.anchor.segment != 0 or len(res.t_s) == 0:

@@ -1,6 +1,6 @@
 """The files of a run folder (names and columns as :mod:`uavpose.eval.run_files` documents them).
 
-Written by :func:`uavpose.run.run_recording` into a fresh temporary folder that it renames at the
+Written by :func:`uavpose.app.run.run_recording` into a fresh temporary folder that it renames at the
 end; every stamp is the recording's absolute time in seconds (``t0_ns`` + ``t_s``), printed
 exactly from int64 nanoseconds.
 """
@@ -14,15 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from .config import Config, dump_yaml
-from .dataset import Dataset
-from .errors import UavposeError
-from .eval.run_files import INNOVATION_COLUMNS, SCALE_COLUMNS, SCALE_PAIR_COLUMNS, STATE_COLUMNS
-from .eval.trajectory import Trajectory as EvalTrajectory
-from .io.assemble import to_ns
-from .io.atomic import atomic_open, atomic_write_text
-from .io.trajectory import Trajectory, format_seconds, write_tum
-from .pipeline import RunResult
+from ..config import Config, dump_yaml
+from ..dataset import Dataset
+from ..errors import UavposeError
+from ..eval.run_files import INNOVATION_COLUMNS, SCALE_COLUMNS, SCALE_PAIR_COLUMNS, STATE_COLUMNS
+from ..eval.trajectory import Trajectory as EvalTrajectory
+from ..io.assemble import to_ns
+from ..io.atomic import atomic_open, atomic_write_text
+from ..io.trajectory import Trajectory, format_seconds, write_tum
+from ..pipeline import RunResult
 
 HEALTH_FLAGS = ("imu_gap", "fusing", "replayed")
 
@@ -125,7 +125,7 @@ def write_run_folder(run_dir: Path, ds: Dataset, res: RunResult, cfg: Config, su
                                               "ate_se3_rmse_m": summary["metrics"]["ate_se3_rmse_m"]})
     summary["report"] = "report.html"
     write_json(run_dir / "summary.json", summary)
-    from .eval.report import write_report
+    from ..eval.report import write_report
 
     try:
         write_report(run_dir)
