@@ -162,12 +162,13 @@ def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
 def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
     """Why the map demo's along-track error is smooth (session 4's diagnosis). White, 0.78 m a
     frame along the TRUE direction of travel, which the filter knows to about a degree, its leak
-    across the track (Estimator._along_track_direction) is the product of two Gaussians: right in
+    across the track (VoErrorStates.along_track) is the product of two Gaussians: right in
     variance, heavy in the tails (VO NIS 5.82 against 5.94-6.02, 0.9 % of the updates gated).
     Told that direction and the true speed (no leak), the same filter on the same 10 flights has
     its VO NIS inside the bounds and a Gaussian's share gated."""
     from uavpose.app.demo import consistency, consistency_over_seeds, map_demo_config
-    from uavpose.estimator import Estimator
+    from uavpose.aiding.vo_errors import VoErrorStates
+    from uavpose.models.visual_pose_anchored import AlongTrack
     from uavpose.pipeline import run_pipeline
     from uavpose.sim.scenarios import simulate
 
@@ -180,16 +181,16 @@ def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
         ds = simulate(cfg.scenario, seed, cfg.sim)
         tr, R_WV_true = ds.truth, np.asarray(ds.meta["T_WV_truth"])[:3, :3]
 
-        def told(self, tr=tr, R_WV_true=R_WV_true):
-            i = min(int(np.searchsorted(tr.t_s, self.kf.t_s - 1e-9)), len(tr.t_s) - 1)
+        def told(self, kf, tr=tr, R_WV_true=R_WV_true):
+            i = min(int(np.searchsorted(tr.t_s, kf.t_s - 1e-9)), len(tr.t_s) - 1)
             v_h = np.array([tr.v_WB[i, 0], tr.v_WB[i, 1], 0.0])
             speed = float(np.linalg.norm(v_h))
             if speed <= 1e-6:
                 return None
-            u = self.kf.aug_x["theta_WV"] @ R_WV_true.T @ v_h / speed  # as the filter maps V to W
-            return u, speed, np.zeros(self.kf.P.shape[0])
+            u = kf.aug_x["theta_WV"] @ R_WV_true.T @ v_h / speed  # as the filter maps V to W
+            return AlongTrack(u, speed, 0.0)
 
-        monkeypatch.setattr(Estimator, "_along_track_direction", told)
+        monkeypatch.setattr(VoErrorStates, "along_track", told)
         per_seed.append(consistency(ds, run_pipeline(ds, cfg.estimator)))
     vo = consistency_over_seeds(per_seed, gate_probability=cfg.estimator.filter.gate_probability)["nis"]["visual_pose"]
     assert vo["mean_inside"], vo

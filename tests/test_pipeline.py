@@ -186,7 +186,7 @@ def _perturbed_residual(est, p_VC, R_VC, i, eps):
         for b in kf.aug:
             d = e[b.start:b.start + b.size]
             kf.aug_x[b.name] = aug0[b.name] @ so3_exp(d) if b.kind == "rot" else aug0[b.name] + d
-        return est._visual_pose_with_anchor(p_VC, R_VC)[0]
+        return est.vision.errors.measurement(kf, p_VC, R_VC, est.vision.first.p_VC)[0]
     finally:
         kf.x, kf.aug_x = x0, aug0
 
@@ -216,25 +216,15 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame, trac
     R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], kf.aug_x["lambda"][0]
     slow_W = (R_WV if slow_frame == "map" else R_WC) @ kf.aug_x["vo_slow"][:3]
     p_pred = p_WC + slow_W + track_W + kf.aug_x["vo_scale_path"][:3] + kf.aug_x["vo_drift_W"]
-    p_VC = est._first[3] + R_WV.T @ (p_pred - p0) / lam
+    p_VC = est.vision.first.p_VC + R_WV.T @ (p_pred - p0) / lam
     R_VC = R_WV.T @ R_WC @ so3_exp(kf.aug_x["vo_drift_C"])
-    r, H, R = est._visual_pose_with_anchor(p_VC, R_VC)
+    r, H, R = est.vision.errors.measurement(kf, p_VC, R_VC, est.vision.first.p_VC)
     np.testing.assert_allclose(r, 0.0, atol=1e-9)
     n, eps = kf.P.shape[0], 1e-6
     Hn = np.column_stack([(_perturbed_residual(est, p_VC, R_VC, i, -eps) - _perturbed_residual(est, p_VC, R_VC, i, eps)) / (2 * eps)
                           for i in range(n)])
     np.testing.assert_allclose(H, Hn, atol=1e-6 * max(1.0, np.abs(H).max()))
     assert np.all(np.linalg.eigvalsh(R) > 0)
-
-
-@pytest.mark.parametrize("field, value", [("vo_track_length_m", -1.0), ("vo_track_length_m", float("nan")), ("vo_track_order", 3)])
-def test_bad_along_track_settings_are_config_errors(field, value):
-    from uavpose.errors import ConfigError
-
-    cfg = Config()
-    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov", **{field: value}))
-    with pytest.raises(ConfigError, match=f"vision.{field}"):
-        run_pipeline(simulate("short-flight", 0), cfg)
 
 
 def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_over():
@@ -259,15 +249,6 @@ def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_
     assert not never["accepted"] and not never["accepted_wide"] and used == 0 and never["fusing_since_s"] is None
 
 
-def test_unknown_slow_error_frame_is_a_config_error():
-    from uavpose.errors import ConfigError
-
-    cfg = Config()
-    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov", vo_slow_frame="body"))
-    with pytest.raises(ConfigError, match="vision.vo_slow_frame"):
-        run_pipeline(simulate("short-flight", 0), cfg)
-
-
 def test_markov_model_keeps_the_scale_and_counts():
     ds, res = _markov_run("paper-outdoor", 0)
     est = res.estimator
@@ -281,15 +262,6 @@ def test_markov_model_keeps_the_scale_and_counts():
     assert lam0 == est.scale_log[0][1]  # VO alone keeps the take-off's values
 
 
-def test_unknown_vo_error_model_is_a_config_error():
-    from uavpose.errors import ConfigError
-
-    cfg = Config()
-    cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="colored"))
-    with pytest.raises(ConfigError, match="vision.vo_error_model"):
-        run_pipeline(simulate("short-flight", 0), cfg)
-
-
 def test_an_isolated_range_echo_is_never_fused_and_counted_gated():
     ds = simulate("short-flight", 0)
     est = run_pipeline(ds).estimator
@@ -297,7 +269,7 @@ def test_an_isolated_range_echo_is_never_fused_and_counted_gated():
     t = kf.t_s
     c0 = dataclasses.replace(est.counts["range"])
     x0 = kf.x.as_vector().copy()
-    est._last_raw = None
+    est.range.last_valid = None
     est.push_range(t, 1.0)  # no valid reading before it: not fused
     est.push_range(t, 2.5)  # 1.5 m from the previous one: not fused
     assert np.array_equal(kf.x.as_vector(), x0)

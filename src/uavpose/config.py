@@ -22,6 +22,11 @@ from .errors import ConfigError
 T = TypeVar("T")
 
 
+def _one_of(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{name}: expected {' or '.join(repr(c) for c in choices)}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class ImuConfig:
     """IMU noise as the filter models it (Kalibr names; DESIGN.md 3.1). Defaults: Xsens MTi-300
@@ -137,6 +142,14 @@ class VisionConfig:
     # it builds up is the sum of the increments' errors, as a VO's; not one lambda of the whole path).
     scale_rw_sqrt_s: float = 0.0006  # [1/sqrt(s)]
     vo_pos_drift_m_sqrt_s: float = 0.005  # isotropic random walk of the VO position [m/sqrt(s)]
+
+    def __post_init__(self) -> None:
+        _one_of("vision.vo_error_model", self.vo_error_model, ("white", "markov"))
+        _one_of("vision.vo_slow_frame", self.vo_slow_frame, ("camera", "map"))
+        if not self.vo_track_length_m >= 0.0:
+            raise ConfigError(f"vision.vo_track_length_m: expected >= 0 (0: white), got {self.vo_track_length_m!r}")
+        if self.vo_track_order not in (1, 2):
+            raise ConfigError(f"vision.vo_track_order: expected 1 or 2, got {self.vo_track_order!r}")
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ class VoAnchor:
         R_WB: np.ndarray, p_WB: np.ndarray, T_BC: np.ndarray, p_VC: np.ndarray, R_WV: np.ndarray, segment: int
     ) -> "VoAnchor":
         """Anchor at frame k0 with ``R_WV`` given (the pipeline takes it at the segment's first
-        frame, see :meth:`uavpose.estimator.Estimator._anchor_at_first`)."""
+        frame, see :class:`uavpose.aiding.vision.VisionAiding`)."""
         p_BC = T_BC[:3, 3]
         return VoAnchor(np.asarray(R_WV, float), p_WB + R_WB @ p_BC, np.asarray(p_VC, float), segment)
 

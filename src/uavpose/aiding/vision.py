@@ -1,0 +1,188 @@
+"""The VO as an aiding source (DESIGN.md sections 6-8): its segments (one map each, with its own
+frame V and scale), the scale from the take-off's pairs of height changes, T_WV anchored at the
+segment's first frame, and the visual pose update (white, or with the VO's error as states)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config
+from ..dataset import Calibration
+from ..errors import InputError
+from ..filter.eskf import Eskf, check_unit_quaternion
+from ..geometry import quat_to_rot
+from ..models.visual_pose import visual_pose_model, vo_to_world
+from .counts import StreamCounts
+from .scale import ScaleEstimator, ScalePair
+from .scale_pairs import ScaleFrame, ScalePairs
+from .vo_errors import VoErrorStates
+from .vo_frame import R_WV_from_frame, VoAnchor
+
+
+def valid_vo_pose(p_VC: np.ndarray, q_VC: np.ndarray) -> bool:
+    """A finite position and a unit quaternion (to 1e-3): anything else is dropped unread."""
+    try:
+        check_unit_quaternion(q_VC, "vo.q_VC", tol=1e-3)
+    except InputError:
+        return False
+    return bool(np.isfinite(p_VC).all())
+
+
+@dataclass(frozen=True)
+class FirstFrame:
+    """The segment's first VO pose, the frame that defines V (identity in ORB-SLAM's output),
+    with the filter's pose then."""
+
+    t_s: float
+    R_WB: np.ndarray
+    p_WB: np.ndarray
+    p_VC: np.ndarray
+    R_VC: np.ndarray
+
+
+class VisionAiding:
+    """The VO's segments, scale and frame, and its update."""
+
+    def __init__(self, cfg: Config, calib: Calibration, fixed_vo_frame: tuple[float, np.ndarray] | None = None) -> None:
+        self.cfg = cfg
+        self.calib = calib
+        self.fixed_vo_frame = fixed_vo_frame  # (lambda, T_WV) known by calibration (the paper, DESIGN.md 7)
+        self.scale = ScaleEstimator(cfg.scale)
+        self.pairs = ScalePairs(cfg.scale)
+        self.anchor: VoAnchor | None = None
+        self.scale_value: float | None = None
+        self.scale_sigma = float("nan")  # standard error of scale_value (NaN when fixed by calibration)
+        self.scale_accepted_wide = False  # accepted once the climb was over, sigma above max_rel_sigma
+        self.scale_log: list[tuple[float, float, float]] = []  # (t, lambda, sigma) as applied
+        self.fusing_since_s: float | None = None
+        self.first: FirstFrame | None = None
+        self.segment: int | None = None
+        self.anchor_states = cfg.vision.vo_error_model == "markov" and fixed_vo_frame is None
+        self.errors = VoErrorStates(cfg.vision, calib.T_BC)
+        if fixed_vo_frame is not None:
+            lam, T_WV = fixed_vo_frame
+            self.scale_value = float(lam)
+            self.anchor = VoAnchor(np.asarray(T_WV)[:3, :3], np.asarray(T_WV)[:3, 3], np.zeros(3), 0)
+
+    # ------------------------------------------------------------ range heights for the scale
+
+    def on_range(self, kf: Eskf, t_s: float, h_C: float | None) -> None:
+        """A range reading's camera height (None: not valid) for the queued scale frames."""
+        self.pairs.on_range(t_s, h_C, lambda: self.R_WV_estimate(kf), self.scale, self._on_pair)
+
+    def _on_pair(self, pair: ScalePair, t_now: float) -> None:
+        """Later vertical motion re-estimates lambda; T_WV moves with it (DESIGN.md 6, 7)."""
+        if (self.cfg.scale.reestimate_in_flight and not self.anchor_states and pair.used
+                and self.anchor is not None and self.scale.accepted()):
+            self._apply_scale(t_now)
+
+    # ------------------------------------------------------------ VO poses
+
+    def fuse(self, kf: Eskf, t_s: float, p_VC: np.ndarray, q_VC: np.ndarray, segment: int, counts: StreamCounts) -> None:
+        """A valid VO camera pose in V at the filter's time."""
+        p_VC = np.asarray(p_VC, float)
+        R_VC = quat_to_rot(np.asarray(q_VC) / np.linalg.norm(q_VC))
+        if self.segment is not None and segment != self.segment and self.fixed_vo_frame is None:
+            self.new_segment(kf)
+        self.segment = segment
+        R_WB = quat_to_rot(kf.x.q_WB)
+        if self.first is None:
+            self.first = FirstFrame(t_s, R_WB, kf.x.p_WB.copy(), p_VC, R_VC)
+            if self.anchor_states:
+                self.errors.clone_anchor(kf, R_WB, R_VC)
+        if not self._frame_known(kf, t_s, p_VC, R_VC, R_WB, segment):
+            counts.unused += 1
+            return
+        if self.fusing_since_s is None:
+            self.fusing_since_s = t_s
+        rec = self._update(kf, t_s, p_VC, R_VC)
+        if rec.accepted:
+            counts.used += 1
+        else:
+            counts.gated += 1
+
+    def _frame_known(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray,
+                     segment: int) -> bool:
+        """Queue the frame for the scale pairs; False while the scale (and so T_WV) is unknown."""
+        if self.anchor is None:
+            self.pairs.frames.append(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))
+            if not self.scale.accepted():
+                if not self.scale.settled(t_s):
+                    return False
+                self.scale_accepted_wide = True
+            self._apply_scale(t_s)
+            self.anchor = self._anchor_at_first(segment)
+            self.pairs.frames.clear()
+            if self.anchor_states:
+                self.errors.add_scale(kf, self.scale_value, self.scale_sigma)
+        elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
+            self.pairs.frames.append(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))
+            if len(self.pairs.frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
+                del self.pairs.frames[0]
+        return True
+
+    def _update(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray):
+        if self.anchor_states:
+            rec = kf.update(*self.errors.measurement(kf, p_VC, R_VC, self.first.p_VC), kind="visual_pose")
+            if rec.accepted:
+                lam = kf.aug_slice("lambda").start
+                self.scale_value = float(kf.aug_x["lambda"][0])
+                self.scale_sigma = float(np.sqrt(kf.P[lam, lam]))
+                self.scale_log.append((t_s, self.scale_value, self.scale_sigma))
+            return rec
+        v = self.cfg.vision
+        p_WC, R_WC = vo_to_world(p_VC, R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
+        return kf.update(*visual_pose_model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad),
+                         kind="visual_pose")
+
+    def _apply_scale(self, t_s: float) -> None:
+        self.scale_value, self.scale_sigma = self.scale.estimate()
+        self.scale_log.append((t_s, self.scale_value, self.scale_sigma))
+
+    def _scale_frame(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray) -> ScaleFrame:
+        z = float(kf.x.p_WB[2] + (R_WB @ self.calib.T_BC[:3, 3])[2])
+        return ScaleFrame(t_s, np.asarray(p_VC, float), R_VC, z_filter=z)
+
+    def _anchor_at_first(self, segment: int) -> VoAnchor:
+        """``T_WV`` from the segment's first frame (DESIGN.md 7 with k0 = the frame that defines V).
+
+        Deviation from DESIGN.md 7 (k0 = first pose after the scale is accepted): V is the camera
+        frame of the map's first pose, so the filter's attitude there and ``R_BC`` give ``R_WV``
+        with only that frame's VO error (zero for ORB-SLAM, whose first pose is the identity); a
+        later frame would carry its whole VO attitude error (the paper's VO: 3-4 deg) into every
+        fused pose. The lever arm and ``p_VC(k0)`` enter as DESIGN.md 7 writes them.
+        """
+        f = self.first
+        R_BC = self.calib.T_BC[:3, :3]
+        return VoAnchor.at_frame(f.R_WB, f.p_WB, self.calib.T_BC, f.p_VC, R_WV_from_frame(f.R_WB, R_BC, f.R_VC), segment)
+
+    # ------------------------------------------------------------ frames and segments
+
+    def R_WV_estimate(self, kf: Eskf) -> np.ndarray | None:
+        """``R_WV`` as the scale pairs use it: the filter's state, else from the first frame of the segment."""
+        if self.anchor_states and "theta_WV" in kf.aug_x:
+            return kf.aug_x["theta_WV"]
+        if self.anchor is not None:
+            return self.anchor.R_WV
+        if self.first is None:
+            return None
+        return R_WV_from_frame(self.first.R_WB, self.calib.T_BC[:3, :3], self.first.R_VC)
+
+    def vo_alone_frame(self) -> tuple[float, np.ndarray] | None:
+        """``(lambda, T_WV)`` for VO alone: the take-off's values as first applied when the
+        filter refines them (anchor states), else the ones in use."""
+        if self.anchor is None or self.scale_value is None:
+            return None
+        lam = self.scale_log[0][1] if self.anchor_states and self.scale_log else self.scale_value
+        return lam, self.anchor.T_WV(lam)
+
+    def new_segment(self, kf: Eskf) -> None:
+        """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
+        self.anchor = None
+        self.first = None
+        if self.anchor_states:
+            kf.drop_augmented()
+        self.scale = ScaleEstimator(self.cfg.scale)
+        self.pairs.frames.clear()

@@ -1,0 +1,123 @@
+"""The visual pose with the VO's error modelled (vision.vo_error_model "markov", DESIGN.md 3.4 and 7):
+T_WV, the scale and the VO's own error are augmented states of the filter.
+
+Measured (from the VO): ``p~ = p_WC0 + lambda R_WV (p_VC - p_VC0)``, ``R~ = R_WV R_VC``.
+Predicted: ``p_WC + E e + t + psi + w`` and ``R_WC Exp(a_C)``: the slow position error ``e``
+(``E = R_WC``, in C, or ``R_WV``, in V when the slow error lives in the map), the along-track
+error ``t`` (W's x-y, when it is a state), the scale drift's error ``psi``, the position random
+walk ``w`` and the attitude drift ``a_C``.
+
+H columns beyond the core block: ``lambda R_WV [d x]`` (R_WV; ``d - e/lambda`` when e is in V),
+``-I`` (p_WC0), ``-R_WV d`` (lambda), ``E`` (e), ``I`` (t, psi, w) on the position rows;
+``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+from ..filter.eskf import Idx, NominalState
+from ..geometry import quat_to_rot, right_jacobian, skew, so3_exp, so3_log
+
+
+@dataclass(frozen=True)
+class AnchoredPoseOptions:
+    """How the VO's error is modelled (from :class:`uavpose.config.VisionConfig`)."""
+
+    slow_in_map: bool  # the slow error e lives in V (else in C)
+    track_state: bool  # the along-track error t is a state (else white, in R)
+    white_p_C_m: tuple[float, float, float]  # white position error per camera axis [m]
+    white_theta_C_rad: tuple[float, float, float]  # white attitude error per camera axis [rad]
+    track_white_m: float  # white along-track error at >= track_ref_speed_m_s [m]
+    track_ref_speed_m_s: float  # [m/s]
+
+
+@dataclass(frozen=True)
+class AlongTrack:
+    """The white along-track error's direction as the filter sees it: the horizontal direction of
+    travel ``u`` in W (3,), the horizontal speed [m/s] and the variance of the angle across the
+    track between u and the direction the error really lies along [rad^2]."""
+
+    u: np.ndarray
+    speed_m_s: float
+    var_angle: float
+
+
+def anchored_visual_pose_model(
+    x: NominalState,
+    aug_x: Mapping[str, np.ndarray],
+    aug_slice: Callable[[str], slice],
+    n_states: int,
+    p_VC: np.ndarray,
+    R_VC: np.ndarray,
+    p_VC0: np.ndarray,
+    T_BC: np.ndarray,
+    opts: AnchoredPoseOptions,
+    along_track: AlongTrack | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual ``[r_p, r_theta]``, H (6 x n_states) and R of a VO pose ``(p_VC, R_VC)`` in V.
+
+    ``aug_x`` / ``aug_slice``: the augmented states' values and their columns in the error state;
+    ``p_VC0``: the VO position at V's first frame; ``along_track``: the white along-track error's
+    direction (None while hovering, or when that error is a state)."""
+    R_WV, p0, lam = aug_x["theta_WV"], aug_x["p_WC0"], float(aug_x["lambda"][0])
+    e, a_C = aug_x["vo_slow"][:3], aug_x["vo_drift_C"]
+    t_W = np.r_[aug_x["vo_track"][:2], 0.0] if opts.track_state else np.zeros(3)  # along-track error, in W
+    R_WB = quat_to_rot(x.q_WB)
+    R_BC, p_BC = T_BC[:3, :3], T_BC[:3, 3]
+    R_WC = R_WB @ R_BC
+    E = R_WV if opts.slow_in_map else R_WC  # the slow error's frame: V (map) or C (camera)
+    p_WC = x.p_WB + R_WB @ p_BC
+    d = p_VC - p_VC0
+    p_meas = p0 + lam * R_WV @ d
+    R_meas = R_WV @ R_VC
+    psi = aug_x["vo_scale_path"][:3] + aug_x["vo_drift_W"]
+    p_pred = p_WC + E @ e + t_W + psi
+    R_pred = R_WC @ so3_exp(a_C)
+    r = np.concatenate([p_meas - p_pred, so3_log(R_pred.T @ R_meas)])
+    H = _jacobian(R_WB, R_BC, p_BC, R_WV, R_VC, E, e, a_C, p_pred, p0, lam, aug_slice, n_states, opts)
+    return r, H, _noise(R_WC, opts, along_track)
+
+
+def _jacobian(R_WB, R_BC, p_BC, R_WV, R_VC, E, e, a_C, p_pred, p0, lam, aug_slice, n_states,
+              opts: AnchoredPoseOptions) -> np.ndarray:
+    H = np.zeros((6, n_states))
+    H[0:3, Idx.p] = np.eye(3)
+    H[0:3, Idx.theta] = -R_WB @ skew(p_BC if opts.slow_in_map else p_BC + R_BC @ e)
+    H[3:6, Idx.theta] = so3_exp(a_C).T @ R_BC.T
+    th, pw, sl = aug_slice("theta_WV"), aug_slice("p_WC0"), aug_slice("lambda")
+    # The scale and R_WV columns at the PREDICTED displacement, not the measured one: the
+    # VO's along-track noise lies along d, and a Jacobian built from it correlates with the
+    # residual and walks lambda down (errors in variables).
+    d_hat = R_WV.T @ (p_pred - p0) / lam
+    H[0:3, th] = lam * R_WV @ skew(d_hat - (e / lam if opts.slow_in_map else 0.0))
+    H[0:3, pw] = -np.eye(3)
+    H[0:3, sl] = -(R_WV @ d_hat)[:, None]
+    e_sl = aug_slice("vo_slow")
+    H[0:3, e_sl.start:e_sl.start + 3] = E  # its derivative (order 2) is not seen
+    if opts.track_state:
+        t_sl = aug_slice("vo_track")
+        H[0:2, t_sl.start:t_sl.start + 2] = np.eye(2)
+    H[0:3, aug_slice("vo_scale_path").start + np.arange(3)] = np.eye(3)
+    H[0:3, aug_slice("vo_drift_W")] = np.eye(3)
+    H[3:6, th] = -R_VC.T
+    H[3:6, aug_slice("vo_drift_C")] = right_jacobian(a_C)
+    return H
+
+
+def _noise(R_WC: np.ndarray, opts: AnchoredPoseOptions, along_track: AlongTrack | None) -> np.ndarray:
+    """White part: in C ``white_*``, plus, when the along-track error is white, that error along
+    the horizontal velocity and its leak across the track."""
+    R_p = R_WC @ np.diag(np.square(opts.white_p_C_m)) @ R_WC.T
+    if along_track is not None:
+        u = along_track.u
+        c = np.array([-u[1], u[0], 0.0])
+        g2 = (opts.track_white_m * min(1.0, along_track.speed_m_s / opts.track_ref_speed_m_s)) ** 2
+        R_p = R_p + g2 * (np.outer(u, u) + along_track.var_angle * np.outer(c, c))
+    R = np.zeros((6, 6))
+    R[0:3, 0:3] = R_p
+    R[3:6, 3:6] = np.diag(np.square(opts.white_theta_C_rad))
+    return R
