@@ -22,9 +22,22 @@ from .errors import ConfigError
 T = TypeVar("T")
 
 
-def _one_of(name: str, value: Any, choices: tuple[str, ...]) -> None:
+def _one_of(name: str, value: Any, choices: tuple[Any, ...]) -> None:
     if value not in choices:
         raise ConfigError(f"{name}: expected {' or '.join(repr(c) for c in choices)}, got {value!r}")
+
+
+def _check(obj: Any, section: str, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = (),
+           fraction: tuple[str, ...] = ()) -> None:
+    """Refuse, by name, a value that cannot work: ``positive`` > 0, ``non_negative`` >= 0 (each
+    element of a tuple too), ``fraction`` strictly between 0 and 1. NaN fails every test."""
+    for names, ok, want in ((positive, lambda v: v > 0.0, "> 0"), (non_negative, lambda v: v >= 0.0, ">= 0"),
+                            (fraction, lambda v: 0.0 < v < 1.0, "in (0, 1)")):
+        for name in names:
+            value = getattr(obj, name)
+            values = value if isinstance(value, tuple) else (value,)
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and ok(v) for v in values):
+                raise ConfigError(f"{section}.{name}: expected {want}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -60,6 +73,15 @@ class AlignConfig:
     initial_bg_sigma_rad_s: float = math.radians(0.1)  # prior on the gyro bias [rad/s]
     use_magnetometer: bool = True
 
+    def __post_init__(self) -> None:
+        _check(self, "align", positive=("window_s", "min_static_s", "acc_std_factor", "gyro_mean_factor",
+                                        "acc_norm_tol_m_s2", "mag_heading_sigma_rad", "initial_ba_sigma_m_s2",
+                                        "initial_bg_sigma_rad_s"),
+               non_negative=("gyro_mean_floor_rad_s", "acc_std_floor_m_s2"))
+        if self.min_static_s < self.window_s:
+            raise ConfigError(f"align.min_static_s: {self.min_static_s} s is shorter than align.window_s "
+                              f"({self.window_s} s)")
+
 
 @dataclass(frozen=True)
 class ScaleConfig:
@@ -91,6 +113,16 @@ class ScaleConfig:
     # hurts one with the emulator's metre-level slow error (paper-outdoor, 10 seeds: 1.7 % RMS
     # against 0.7 %). vision.vo_error_model "markov" refines lambda in the filter instead.
     reestimate_in_flight: bool = True
+
+    def __post_init__(self) -> None:
+        _check(self, "scale", positive=("pair_dt_s", "max_rel_sigma", "outlier_sigma", "max_tilt_rad"),
+               non_negative=("min_dh_m", "accept_after_s"))
+        if not 0.0 < self.gamma <= 1.0:
+            raise ConfigError(f"scale.gamma: expected in (0, 1], got {self.gamma!r}")
+        for name in ("min_pairs", "end_frames"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"scale.{name}: expected >= 1, got {getattr(self, name)!r}")
+        _one_of("scale.height_source", self.height_source, ("range", "filter"))
 
 
 @dataclass(frozen=True)
@@ -144,6 +176,11 @@ class VisionConfig:
     vo_pos_drift_m_sqrt_s: float = 0.005  # isotropic random walk of the VO position [m/sqrt(s)]
 
     def __post_init__(self) -> None:
+        _check(self, "vision", positive=("sigma_p_m", "sigma_theta_rad", "range_sigma_m", "vo_slow_length_m",
+                                         "vo_white_p_C_m", "vo_white_theta_C_rad", "vo_track_ref_speed_m_s"),
+               non_negative=("range_consistency_m", "vo_slow_sigma_C_m", "vo_att_drift_C_rad_sqrt_s",
+                             "vo_track_white_m", "scale_rw_sqrt_s", "vo_pos_drift_m_sqrt_s"))
+        _one_of("vision.vo_slow_order", self.vo_slow_order, (1, 2))
         _one_of("vision.vo_error_model", self.vo_error_model, ("white", "markov"))
         _one_of("vision.vo_slow_frame", self.vo_slow_frame, ("camera", "map"))
         if not self.vo_track_length_m >= 0.0:
@@ -159,6 +196,9 @@ class FilterConfig:
     gravity_m_s2: float = 9.81
     gate_probability: float = 0.999  # chi-square gate of every update [-]
     snapshot_period_s: float = 1.0  # full (x, P) kept this often for consistency checks [s]
+
+    def __post_init__(self) -> None:
+        _check(self, "filter", positive=("gravity_m_s2", "snapshot_period_s"), fraction=("gate_probability",))
 
 
 @dataclass(frozen=True)
