@@ -113,7 +113,7 @@ class VisionAiding:
                     return False
                 self.scale_accepted_wide = True
             self._apply_scale(t_s)
-            self.anchor = self._anchor_at_first(segment)
+            self.anchor = self.anchor_at_first(segment)
             self.pairs.frames.clear()
             if self.anchor_states:
                 self.errors.add_scale(kf, self.scale_value, self.scale_sigma)
@@ -145,7 +145,7 @@ class VisionAiding:
         z = float(kf.x.p_WB[2] + (R_WB @ self.calib.T_BC[:3, 3])[2])
         return ScaleFrame(t_s, np.asarray(p_VC, float), R_VC, z_filter=z)
 
-    def _anchor_at_first(self, segment: int) -> VoAnchor:
+    def anchor_at_first(self, segment: int) -> VoAnchor:
         """``T_WV`` from the segment's first frame (DESIGN.md 7 with k0 = the frame that defines V).
 
         Deviation from DESIGN.md 7 (k0 = first pose after the scale is accepted): V is the camera

@@ -16,7 +16,8 @@ def R_WV_from_frame(R_WB: np.ndarray, R_BC: np.ndarray, R_VC: np.ndarray) -> np.
 
 @dataclass(frozen=True)
 class VoAnchor:
-    """``T_WV`` fixed at the first VO pose ``k0`` after the scale is accepted (DESIGN.md section 7).
+    """``T_WV`` anchored at a VO pose ``k0``: the segment's first frame, the one that defines V
+    (DESIGN.md section 7, and its deviation in :meth:`uavpose.aiding.vision.VisionAiding.anchor_at_first`).
 
     ``p_WV = p_WC(k0) - lambda R_WV p_VC(k0)``: kept as the anchor so a re-estimated lambda
     moves ``T_WV`` with it.
