@@ -174,12 +174,17 @@ class VisionConfig:
     # it builds up is the sum of the increments' errors, as a VO's; not one lambda of the whole path).
     scale_rw_sqrt_s: float = 0.0006  # [1/sqrt(s)]
     vo_pos_drift_m_sqrt_s: float = 0.005  # isotropic random walk of the VO position [m/sqrt(s)]
+    # Every VO pose gated for this long (none accepted): the VO's map has jumped (a relocalization,
+    # a map reset without a new segment number), and V's origin in W is moved by the rejected
+    # poses' mean position residual, rather than the VO rejected for the rest of the flight.
+    # Short, so that the INS drifts little meanwhile; 0: never [s]
+    vo_reset_after_s: float = 0.5
 
     def __post_init__(self) -> None:
         _check(self, "vision", positive=("sigma_p_m", "sigma_theta_rad", "range_sigma_m", "vo_slow_length_m",
                                          "vo_white_p_C_m", "vo_white_theta_C_rad", "vo_track_ref_speed_m_s"),
                non_negative=("range_consistency_m", "vo_slow_sigma_C_m", "vo_att_drift_C_rad_sqrt_s",
-                             "vo_track_white_m", "scale_rw_sqrt_s", "vo_pos_drift_m_sqrt_s"))
+                             "vo_track_white_m", "scale_rw_sqrt_s", "vo_pos_drift_m_sqrt_s", "vo_reset_after_s"))
         _one_of("vision.vo_slow_order", self.vo_slow_order, (1, 2))
         _one_of("vision.vo_error_model", self.vo_error_model, ("white", "markov"))
         _one_of("vision.vo_slow_frame", self.vo_slow_frame, ("camera", "map"))

@@ -117,6 +117,11 @@ class Estimator:
     def fusing_since_s(self) -> float | None:
         return self.vision.fusing_since_s
 
+    @property
+    def vo_resets(self) -> list[float]:
+        """Times T_WV was anchored again after the VO had been rejected for ``vision.vo_reset_after_s``."""
+        return self.vision.resets
+
     def vo_alone_frame(self) -> tuple[float, np.ndarray] | None:
         """``(lambda, T_WV)`` for VO alone (:meth:`uavpose.aiding.vision.VisionAiding.vo_alone_frame`)."""
         return self.vision.vo_alone_frame()

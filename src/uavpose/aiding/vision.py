@@ -4,6 +4,7 @@ segment's first frame, and the visual pose update (white, or with the VO's error
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,8 @@ from .scale import ScaleEstimator, ScalePair
 from .scale_pairs import ScaleFrame, ScalePairs
 from .vo_errors import VoErrorStates
 from .vo_frame import R_WV_from_frame, VoAnchor
+
+log = logging.getLogger(__name__)
 
 
 def valid_vo_pose(p_VC: np.ndarray, q_VC: np.ndarray) -> bool:
@@ -59,6 +62,9 @@ class VisionAiding:
         self.fusing_since_s: float | None = None
         self.first: FirstFrame | None = None
         self.segment: int | None = None
+        self.rejected_since_s: float | None = None  # first of the VO poses gated in a row
+        self.rejected_r_p: list[np.ndarray] = []  # their position residuals in W [m]
+        self.resets: list[float] = []  # times T_WV was anchored again after a long rejection
         self.anchor_states = cfg.vision.vo_error_model == "markov" and fixed_vo_frame is None
         self.errors = VoErrorStates(cfg.vision, calib.T_BC)
         if fixed_vo_frame is not None:
@@ -100,8 +106,33 @@ class VisionAiding:
         rec = self._update(kf, t_s, p_VC, R_VC)
         if rec.accepted:
             counts.used += 1
+            self.rejected_since_s, self.rejected_r_p = None, []
+            return
+        counts.gated += 1
+        if self.rejected_since_s is None:
+            self.rejected_since_s = t_s
+        self.rejected_r_p.append(np.asarray(rec.r[:3], float))
+        reset_s = self.cfg.vision.vo_reset_after_s
+        if reset_s > 0.0 and t_s - self.rejected_since_s >= reset_s:
+            self.reanchor(kf, t_s)
+
+    def reanchor(self, kf: Eskf, t_s: float) -> None:
+        """Move V's origin in W by the mean position residual of the poses rejected in a row:
+        after ``vision.vo_reset_after_s`` of rejection the VO's map is taken to have jumped (as
+        PX4's EKF2 resets to external vision after a fusion timeout). Only the translation: a
+        rotation taken from one frame would carry that frame's attitude error into every later
+        pose; the scale and the VO's error states are kept."""
+        shift = -np.mean(self.rejected_r_p, axis=0)
+        log.warning("VO rejected for %.2f s (since t = %.2f s): V moved by %.2f m in W at t = %.2f s",
+                    t_s - self.rejected_since_s, self.rejected_since_s, float(np.linalg.norm(shift)), t_s)
+        if self.anchor_states:
+            kf.aug_x["p_WC0"] = kf.aug_x["p_WC0"] + shift
         else:
-            counts.gated += 1
+            a = self.anchor
+            self.anchor = VoAnchor(a.R_WV, a.p_WC_k0 + shift, a.p_VC_k0, a.segment)
+        self.pairs.frames.clear()
+        self.rejected_since_s, self.rejected_r_p = None, []
+        self.resets.append(t_s)
 
     def _frame_known(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray,
                      segment: int) -> bool:
@@ -180,6 +211,7 @@ class VisionAiding:
 
     def new_segment(self, kf: Eskf) -> None:
         """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
+        self.rejected_since_s, self.rejected_r_p = None, []
         self.anchor = None
         self.first = None
         if self.anchor_states:
