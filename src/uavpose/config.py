@@ -137,6 +137,9 @@ class VisionConfig:
     # the vertical speed times the interval): an isolated short echo (the sonar's spurious
     # returns, also beyond its reach) is never fused. 0 turns the check off. [m]
     range_consistency_m: float = 0.15
+    # A range sensor whose readings repeat exactly for this long has stopped measuring (stuck);
+    # its readings are not used until the value changes. 0 turns the check off. [s]
+    range_stuck_s: float = 0.5
     use_mag_heading: bool = False  # fuse magnetometer heading after alignment (beyond the paper)
     # "white": the VO pose error is white with sigma_p_m / sigma_theta_rad, T_WV and lambda fixed
     # at the take-off (the paper; DESIGN.md 3.4, 7). "markov": the VO's error is modelled and its
@@ -184,7 +187,8 @@ class VisionConfig:
         _check(self, "vision", positive=("sigma_p_m", "sigma_theta_rad", "range_sigma_m", "vo_slow_length_m",
                                          "vo_white_p_C_m", "vo_white_theta_C_rad", "vo_track_ref_speed_m_s"),
                non_negative=("range_consistency_m", "vo_slow_sigma_C_m", "vo_att_drift_C_rad_sqrt_s",
-                             "vo_track_white_m", "scale_rw_sqrt_s", "vo_pos_drift_m_sqrt_s", "vo_reset_after_s"))
+                             "vo_track_white_m", "scale_rw_sqrt_s", "vo_pos_drift_m_sqrt_s", "vo_reset_after_s",
+                             "range_stuck_s"))
         _one_of("vision.vo_slow_order", self.vo_slow_order, (1, 2))
         _one_of("vision.vo_error_model", self.vo_error_model, ("white", "markov"))
         _one_of("vision.vo_slow_frame", self.vo_slow_frame, ("camera", "map"))

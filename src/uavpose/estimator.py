@@ -118,6 +118,11 @@ class Estimator:
         return self.vision.fusing_since_s
 
     @property
+    def range_stuck_at(self) -> list[float]:
+        """Times a stuck range sensor was detected (``vision.range_stuck_s``), one per episode."""
+        return self.range.stuck_at
+
+    @property
     def vo_resets(self) -> list[float]:
         """Times T_WV was anchored again after the VO had been rejected for ``vision.vo_reset_after_s``."""
         return self.vision.resets

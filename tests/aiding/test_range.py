@@ -66,3 +66,15 @@ def test_invalid_readings_are_counted_unused_and_reset_the_gate(aiding):
     aiding.fuse(kf, 0.1, float("nan"), c)
     assert c.unused == 1 and aiding.last_valid is None
     assert aiding.fuse(kf, 0.2, 2.0, c) is None and c.gated == 2  # the first had none before it either
+
+
+def test_a_stuck_sensor_is_detected_and_not_used_until_it_changes(aiding):
+    kf, c = _filter(), StreamCounts()
+    for k in range(5):  # 0.4 s of the same value: not yet stuck
+        aiding.fuse(kf, 0.1 * k, 2.0, c)
+    assert aiding.stuck_at == [] and c.unused == 0
+    aiding.fuse(kf, 0.5, 2.0, c)
+    assert aiding.stuck_at == [0.5] and c.unused == 1
+    aiding.fuse(kf, 0.6, 2.0, c)
+    assert aiding.stuck_at == [0.5] and c.unused == 2  # one detection per episode
+    assert aiding.fuse(kf, 0.7, 2.004, c) is not None  # it changed: used again

@@ -4,6 +4,8 @@ each accepted reading gives the scale pairs."""
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..config import Config
@@ -12,6 +14,8 @@ from ..filter.eskf import Eskf
 from ..geometry import quat_to_rot
 from ..models.range_height import range_height_model, tilt_cosine
 from .counts import StreamCounts
+
+log = logging.getLogger(__name__)
 
 
 class RangeAiding:
@@ -25,6 +29,8 @@ class RangeAiding:
         self.ground_z_m = ground_z_m
         self.fuse_height = fuse_height
         self.last_valid: tuple[float, float] | None = None  # (t, range) of the last valid reading, used or not
+        self.same_since: tuple[float, float] | None = None  # (t, range) since when the readings repeat exactly
+        self.stuck_at: list[float] = []  # times a stuck sensor was detected (one per episode)
 
     def valid(self, kf: Eskf, range_m: float) -> bool:
         """Finite, inside the sensor's reach, the sensor tilted no more than ``scale.max_tilt_rad``."""
@@ -35,6 +41,22 @@ class RangeAiding:
             and self.calib.range_min_m <= range_m <= self.calib.range_max_m
             and tilt_cosine(quat_to_rot(kf.x.q_WB), T_BR) >= np.cos(self.cfg.scale.max_tilt_rad)
         )
+
+    def stuck(self, t_s: float, range_m: float) -> bool:
+        """The same value, to the last bit, for ``vision.range_stuck_s``: a sensor that stopped
+        measuring (a noisy echo never repeats exactly for that long); its readings are not used
+        until the value changes. 0 turns the check off."""
+        limit = self.cfg.vision.range_stuck_s
+        if self.same_since is None or range_m != self.same_since[1]:
+            self.same_since = (t_s, range_m)
+            return False
+        if limit <= 0.0 or t_s - self.same_since[0] < limit:
+            return False
+        if not self.stuck_at or self.stuck_at[-1] < self.same_since[0]:
+            self.stuck_at.append(t_s)
+            log.warning("range sensor stuck at %.3f m since t = %.2f s (detected at t = %.2f s): not used until it changes",
+                        range_m, self.same_since[0], t_s)
+        return True
 
     def consistent(self, kf: Eskf, prev: tuple[float, float] | None, t_s: float, range_m: float, tol_m: float) -> bool:
         """The reading agrees with the previous valid one, no more than 0.2 s before it, within
@@ -49,6 +71,9 @@ class RangeAiding:
         valid = self.valid(kf, range_m)
         prev, self.last_valid = self.last_valid, ((t_s, float(range_m)) if valid else None)
         if not valid:
+            counts.unused += 1
+            return None
+        if self.stuck(t_s, float(range_m)):
             counts.unused += 1
             return None
         tol = self.cfg.vision.range_consistency_m
