@@ -3,7 +3,7 @@
 One step goes from sample k-1 to sample k with bias-corrected rate and force at both ends:
 trapezoidal increments, two-sample coning correction for attitude, rotation and sculling terms for
 velocity, trapezoidal position. The readable numpy step :func:`ins_step` is the reference; the
-batch kernel in :mod:`uavpose.filter.eskf` (numba) must agree with it to 1e-12.
+batch kernel in :mod:`uavpose.filter.kernel` (numba) must agree with it to 1e-12.
 """
 
 from __future__ import annotations

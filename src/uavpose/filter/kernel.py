@@ -1,10 +1,11 @@
 """Compiled batch prediction: the hot loop (IMU mechanization + covariance) of :mod:`uavpose.filter.eskf`.
 
-The same mathematics as :func:`uavpose.filter.ins.ins_step`, :func:`uavpose.filter.eskf.error_jacobians`,
-:func:`uavpose.filter.eskf.discretize` and :func:`uavpose.filter.eskf.covariance_step` (the readable reference,
-which the tests compare with this to 1e-12), written as explicit loops for numba. The structure of
-F is used: ``Phi P Phi^T`` is formed blockwise-sparse instead of with dense 15x15 products.
-Without numba the same code runs as plain Python (slow, but identical).
+The same mathematics as :func:`uavpose.filter.ins.ins_step` and, in
+:mod:`uavpose.filter.propagation`, :func:`error_jacobians`, :func:`discretize` and
+:func:`covariance_step` (the readable reference, which the tests compare with this to 1e-12),
+written as explicit loops for numba. The structure is used: F is filled from its nonzero blocks,
+and ``G Q_c G^T`` is diagonal. Without numba the same code runs as plain Python (slow, but
+identical).
 """
 
 from __future__ import annotations
@@ -97,6 +98,47 @@ def _phi(r, w, f, dt):
 
 
 @njit(cache=True)
+def _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W):
+    """One INS step (as :func:`uavpose.filter.ins.ins_step`): the new p, q, v, this step's
+    increments and the attitude at its start."""
+    dth = 0.5 * (w0 + w1) * dt
+    dv = 0.5 * (f0 + f1) * dt
+    sigma = dth + _cross(dth_prev, dth) / 12.0
+    r0 = _quat_to_rot(q)
+    dvc = dv + 0.5 * _cross(dth, dv) + (_cross(dth_prev, dv) + _cross(dv_prev, dth)) / 12.0
+    q_new = _quat_mul_exp(q, sigma)
+    v_new = v + r0 @ dvc + g_W * dt
+    p_new = p + 0.5 * (v + v_new) * dt
+    return p_new, q_new, v_new, dth, dv, r0
+
+
+@njit(cache=True)
+def _covariance_step(P, phi, gqg_diag, dt):
+    """``Phi P Phi^T + Q_d``, symmetrized, with ``Q_d = 0.5 (Phi D Phi^T + D) dt`` and
+    ``D = G Qc G^T`` diagonal (isotropic noise)."""
+    pp = phi @ P @ phi.T
+    for i in range(15):
+        for j in range(15):
+            s = 0.0
+            for m in range(15):
+                s += phi[i, m] * gqg_diag[m] * phi[j, m]
+            pp[i, j] += 0.5 * s * dt
+        pp[i, i] += 0.5 * gqg_diag[i] * dt
+    return 0.5 * (pp + pp.T)
+
+
+@njit(cache=True)
+def _pack(p, q, v, ba, bg):
+    xo = np.empty(16)
+    xo[0:3] = p
+    xo[3:7] = q
+    xo[7:10] = v
+    xo[10:13] = ba
+    xo[13:16] = bg
+    return xo
+
+
+@njit(cache=True)
 def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, gqg_diag, P_ca):
     """Propagate the nominal state ``x`` (16: p, q, v, b_a, b_g) and ``P`` through the samples;
     ``P_ca`` (15 x a) is the cross-covariance with augmented states that stay put: ``Phi P_ca``.
@@ -104,15 +146,11 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
     Returns the final x, P, increments, per-sample p, q, v and diag(P), and the final P_ca.
     """
     n = ts.shape[0]
-    p = x[0:3].copy()
-    q = x[3:7].copy()
-    v = x[7:10].copy()
-    ba = x[10:13].copy()
-    bg = x[13:16].copy()
+    p, q, v = x[0:3].copy(), x[3:7].copy(), x[7:10].copy()
+    ba, bg = x[10:13].copy(), x[13:16].copy()
     P = P.copy()
     P_ca = P_ca.copy()
-    dth_prev = prev_dth.copy()
-    dv_prev = prev_dv.copy()
+    dth_prev, dv_prev = prev_dth.copy(), prev_dv.copy()
     t0 = t_last
     w0 = w_last - bg
     f0 = f_last - ba
@@ -124,42 +162,14 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
         dt = ts[k] - t0
         w1 = ws[k] - bg
         f1 = fs[k] - ba
-        dth = 0.5 * (w0 + w1) * dt
-        dv = 0.5 * (f0 + f1) * dt
-        sigma = dth + _cross(dth_prev, dth) / 12.0
-        r0 = _quat_to_rot(q)
-        dvc = dv + 0.5 * _cross(dth, dv) + (_cross(dth_prev, dv) + _cross(dv_prev, dth)) / 12.0
-        q_new = _quat_mul_exp(q, sigma)
-        v_new = v + r0 @ dvc + g_W * dt
-        p = p + 0.5 * (v + v_new) * dt
+        p, q, v, dth_prev, dv_prev, r0 = _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W)
         phi = _phi(r0, 0.5 * (w0 + w1), 0.5 * (f0 + f1), dt)
-        # Q_d = 0.5 (Phi D Phi^T + D) dt with D = G Qc G^T diagonal (isotropic noise)
-        pp = phi @ P @ phi.T
-        for i in range(15):
-            for j in range(15):
-                s = 0.0
-                for m in range(15):
-                    s += phi[i, m] * gqg_diag[m] * phi[j, m]
-                pp[i, j] += 0.5 * s * dt
-            pp[i, i] += 0.5 * gqg_diag[i] * dt
-        P = 0.5 * (pp + pp.T)
+        P = _covariance_step(P, phi, gqg_diag, dt)
         P_ca = phi @ P_ca
-        q = q_new
-        v = v_new
-        dth_prev = dth
-        dv_prev = dv
-        t0 = ts[k]
-        w0 = w1
-        f0 = f1
+        t0, w0, f0 = ts[k], w1, f1
         p_out[k] = p
         q_out[k] = q
         v_out[k] = v
         for i in range(15):
             pd_out[k, i] = P[i, i]
-    xo = np.empty(16)
-    xo[0:3] = p
-    xo[3:7] = q
-    xo[7:10] = v
-    xo[10:13] = ba
-    xo[13:16] = bg
-    return xo, P, dth_prev, dv_prev, p_out, q_out, v_out, pd_out, P_ca
+    return _pack(p, q, v, ba, bg), P, dth_prev, dv_prev, p_out, q_out, v_out, pd_out, P_ca
