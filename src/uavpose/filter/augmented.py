@@ -53,8 +53,8 @@ class GaussMarkov:
 
     sigma: float | np.ndarray
     length: float
-    order: int = 1
-    per: Literal["time", "distance", "horizontal_distance"] = "distance"
+    order: int
+    per: Literal["time", "distance", "horizontal_distance"]
 
 
 @dataclass(frozen=True, eq=False)

@@ -149,7 +149,8 @@ class Eskf:
         ``markov=(sigma, length_m)`` a :class:`GaussMarkov` of ``markov_order`` per distance
         (``markov_horizontal``: per horizontal distance), ``path_scale`` a :class:`PathScaleDrift`
         of PSD ``q_psd``, else a :class:`RandomWalk` of ``q_psd`` (0: :class:`Constant`)."""
-        self.add_block(name, kind, value, J, P_own, _legacy_process(name, q_psd, markov, markov_order, path_scale, markov_horizontal))
+        process = _legacy_process(name, q_psd, markov, markov_order, path_scale, markov_horizontal)
+        self.add_block(name, kind, value, J, P_own, process)
 
     def set_markov_frame(self, name: str, M: np.ndarray) -> None:
         """The Gauss-Markov block ``name`` is driven along the axes of ``M`` from now on (its noise
