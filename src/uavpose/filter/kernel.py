@@ -4,8 +4,9 @@ The same mathematics as :func:`uavpose.filter.ins.ins_step` and, in
 :mod:`uavpose.filter.propagation`, :func:`error_jacobians`, :func:`discretize` and
 :func:`covariance_step` (the readable reference, which the tests compare with this to 1e-12),
 written as explicit loops for numba. The structure is used: F is filled from its nonzero blocks,
-and ``G Q_c G^T`` is diagonal. Without numba the same code runs as plain Python (slow, but
-identical).
+and ``G Q_c G^T`` is diagonal. The parts of one step are inlined into the loop of
+:func:`propagate` (no call per sample). Without numba the same code runs as plain Python (slow,
+but identical).
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def _phi(r, w, f, dt):
     return phi
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W):
     """One INS step (as :func:`uavpose.filter.ins.ins_step`): the new p, q, v, this step's
     increments and the attitude at its start."""
@@ -112,7 +113,7 @@ def _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W):
     return p_new, q_new, v_new, dth, dv, r0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _covariance_step(P, phi, gqg_diag, dt):
     """``Phi P Phi^T + Q_d``, symmetrized, with ``Q_d = 0.5 (Phi D Phi^T + D) dt`` and
     ``D = G Qc G^T`` diagonal (isotropic noise)."""
@@ -127,7 +128,7 @@ def _covariance_step(P, phi, gqg_diag, dt):
     return 0.5 * (pp + pp.T)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pack(p, q, v, ba, bg):
     xo = np.empty(16)
     xo[0:3] = p
