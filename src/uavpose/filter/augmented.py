@@ -44,8 +44,9 @@ class RandomWalk:
 @dataclass(frozen=True, eq=False)
 class GaussMarkov:
     """A stationary Gauss-Markov process of standard deviation ``sigma`` (per component, or one
-    for all) and correlation ``length`` [s, or m when ``per`` is a distance], in ``per``: the time,
-    the distance the body travels or the horizontal distance (W's x-y; still in a vertical climb).
+    for all) and correlation ``length`` [s, or m when ``per`` is a distance] in ``per``: the time,
+    the distance the body travels or its horizontal distance (in W's x-y: the block holds while
+    the body climbs vertically, as it does while it hovers).
 
     Order 1: over ``s`` the block decays by ``a = exp(-s / length)`` and gains
     ``sigma^2 (1 - a^2)``. Order 2: the critically damped process ``e'' = -2 e'/L - e/L^2 + w``
