@@ -126,7 +126,7 @@ class VisionAiding:
         log.warning("VO rejected for %.2f s (since t = %.2f s): V moved by %.2f m in W at t = %.2f s",
                     t_s - self.rejected_since_s, self.rejected_since_s, float(np.linalg.norm(shift)), t_s)
         if self.anchor_states:
-            kf.aug_x["p_WC0"] = kf.aug_x["p_WC0"] + shift
+            kf.shift_block("p_WC0", shift)
         else:
             a = self.anchor
             self.anchor = VoAnchor(a.R_WV, a.p_WC_k0 + shift, a.p_VC_k0, a.segment)

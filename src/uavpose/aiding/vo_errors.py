@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import VisionConfig
+from ..filter.augmented import Constant, GaussMarkov, PathScaleDrift, RandomWalk
 from ..filter.eskf import Eskf, Idx
 from ..geometry import quat_to_rot, skew
 from ..models.visual_pose_anchored import AlongTrack, AnchoredPoseOptions, anchored_visual_pose_model
@@ -40,11 +41,11 @@ class VoErrorStates:
         n = kf.P.shape[0]
         J = np.zeros((3, n))
         J[:, Idx.theta] = R_VC @ R_BC.T
-        kf.augment("theta_WV", "rot", R_WV_from_frame(R_WB, R_BC, R_VC), J, np.zeros((3, 3)))
+        kf.add_block("theta_WV", "rot", R_WV_from_frame(R_WB, R_BC, R_VC), J, np.zeros((3, 3)), Constant())
         J = np.zeros((3, n + 3))
         J[:, Idx.p] = np.eye(3)
         J[:, Idx.theta] = -R_WB @ skew(p_BC)
-        kf.augment("p_WC0", "vec", kf.x.p_WB + R_WB @ p_BC, J, np.zeros((3, 3)))
+        kf.add_block("p_WC0", "vec", kf.x.p_WB + R_WB @ p_BC, J, np.zeros((3, 3)), Constant())
         self._add_error_states(kf)
 
     def _add_error_states(self, kf: Eskf) -> None:
@@ -57,27 +58,28 @@ class VoErrorStates:
         ``[psi, l]``) and the position random walk in W."""
         v = self.cfg
         k = 3 * v.vo_slow_order
-        kf.augment("vo_slow", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
-                   markov=(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m), markov_order=v.vo_slow_order)
+        kf.add_block("vo_slow", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+                     GaussMarkov(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m, order=v.vo_slow_order,
+                                 per="distance"))
         if self.opts.slow_in_map:
             self._set_slow_error_frame(kf)
         if self.opts.track_state:
             k = 2 * v.vo_track_order  # horizontal: x and y of W
-            kf.augment("vo_track", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
-                       markov=(np.full(2, v.vo_track_white_m), v.vo_track_length_m), markov_order=v.vo_track_order,
-                       markov_horizontal=True)
+            kf.add_block("vo_track", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+                         GaussMarkov(np.full(2, v.vo_track_white_m), v.vo_track_length_m, order=v.vo_track_order,
+                                     per="horizontal_distance"))
             self._set_track_error_frame(kf)
-        kf.augment("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
-                   np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2)
-        kf.augment("vo_scale_path", "vec", np.zeros(4), np.zeros((4, kf.P.shape[0])), np.zeros((4, 4)),
-                   v.scale_rw_sqrt_s**2, path_scale=True)
-        kf.augment("vo_drift_W", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
-                   v.vo_pos_drift_m_sqrt_s**2)
+        kf.add_block("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
+                     RandomWalk(np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2))
+        kf.add_block("vo_scale_path", "vec", np.zeros(4), np.zeros((4, kf.P.shape[0])), np.zeros((4, 4)),
+                     PathScaleDrift(v.scale_rw_sqrt_s**2))
+        kf.add_block("vo_drift_W", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
+                     RandomWalk(v.vo_pos_drift_m_sqrt_s**2))
 
     @staticmethod
     def add_scale(kf: Eskf, scale: float, sigma: float) -> None:
         """Once the take-off's scale is accepted: lambda, with its WLS sigma, independent of the rest."""
-        kf.augment("lambda", "vec", [scale], np.zeros((1, kf.P.shape[0])), [[sigma**2]])
+        kf.add_block("lambda", "vec", [scale], np.zeros((1, kf.P.shape[0])), [[sigma**2]], Constant())
 
     def update_noise_frames(self, kf: Eskf) -> None:
         """Before a stretch of IMU prediction: the noise frames of the blocks that follow the

@@ -21,11 +21,7 @@ from ..config import ImuConfig
 from ..errors import FilterError, InputError
 from .augmented import (
     AugBlock,
-    Constant,
-    GaussMarkov,
-    PathScaleDrift,
     Process,
-    RandomWalk,
     Travel,
     advance_blocks,
     clone_covariance,
@@ -142,16 +138,6 @@ class Eskf:
         self.aug.append(block)
         self.aug_x[name] = value
 
-    def augment(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, q_psd: float | np.ndarray = 0.0,
-                markov: tuple[np.ndarray, float] | None = None, markov_order: int = 1, path_scale: bool = False,
-                markov_horizontal: bool = False) -> None:
-        """Compatibility: removed once callers use add_block. Today's arguments as a process:
-        ``markov=(sigma, length_m)`` a :class:`GaussMarkov` of ``markov_order`` per distance
-        (``markov_horizontal``: per horizontal distance), ``path_scale`` a :class:`PathScaleDrift`
-        of PSD ``q_psd``, else a :class:`RandomWalk` of ``q_psd`` (0: :class:`Constant`)."""
-        process = _legacy_process(name, q_psd, markov, markov_order, path_scale, markov_horizontal)
-        self.add_block(name, kind, value, J, P_own, process)
-
     def set_markov_frame(self, name: str, M: np.ndarray) -> None:
         """The Gauss-Markov block ``name`` is driven along the axes of ``M`` from now on (its noise
         ``Q <- M Q M^T``; :func:`uavpose.filter.augmented.with_noise_frame`)."""
@@ -160,6 +146,13 @@ class Eskf:
                 self.aug[i] = with_noise_frame(b, M)
                 return
         raise FilterError(f"state.{name}: no Gauss-Markov block that a {np.shape(M)} noise frame fits")
+
+    def shift_block(self, name: str, delta: np.ndarray) -> None:
+        """Move the nominal value of the vector block ``name`` by ``delta`` (a reset of that state,
+        as a jump of the VO's map needs); its covariance is kept."""
+        if name not in self.aug_x or np.shape(delta) != np.shape(self.aug_x[name]):
+            raise FilterError(f"state.{name}: no vector block of shape {np.shape(delta)} to shift")
+        self.aug_x[name] = self.aug_x[name] + np.asarray(delta, float)
 
     def drop_augmented(self) -> None:
         """Marginalize every augmented state out (a new VO map: DESIGN.md 7)."""
@@ -310,18 +303,3 @@ class Eskf:
         self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx))
         self.P = P
         return self._record(counts, kind, r, S, nis, True)
-
-
-def _legacy_process(name: str, q_psd: float | np.ndarray, markov: tuple[np.ndarray, float] | None, markov_order: int,
-                    path_scale: bool, markov_horizontal: bool) -> Process:
-    """Compatibility (with :meth:`Eskf.augment`): removed once callers use add_block."""
-    if path_scale:
-        if markov is not None:
-            raise FilterError(f"state.{name}: a path-scale block is a vector [psi (3), l] with one PSD, not a Gauss-Markov block")
-        return PathScaleDrift(q_psd)
-    if markov is not None:
-        if np.any(np.asarray(q_psd) != 0.0):
-            raise FilterError(f"state.{name}: a block follows one process, not a random walk and a Gauss-Markov one")
-        per = "horizontal_distance" if markov_horizontal else "distance"
-        return GaussMarkov(markov[0], markov[1], markov_order, per)
-    return RandomWalk(q_psd) if np.any(np.asarray(q_psd) != 0.0) else Constant()
