@@ -4,6 +4,7 @@ segment's first frame, and the visual pose update (white, or with the VO's error
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 
@@ -114,22 +115,27 @@ class VisionAiding:
         self.rejected_r_p.append(np.asarray(rec.r[:3], float))
         reset_s = self.cfg.vision.vo_reset_after_s
         if reset_s > 0.0 and t_s - self.rejected_since_s >= reset_s:
-            self.reanchor(kf, t_s)
+            self.reanchor(kf, t_s, p_VC)
 
-    def reanchor(self, kf: Eskf, t_s: float) -> None:
-        """Move V's origin in W by the mean position residual of the poses rejected in a row:
-        after ``vision.vo_reset_after_s`` of rejection the VO's map is taken to have jumped (as
-        PX4's EKF2 resets to external vision after a fusion timeout). Only the translation: a
-        rotation taken from one frame would carry that frame's attitude error into every later
-        pose; the scale and the VO's error states are kept."""
+    def reanchor(self, kf: Eskf, t_s: float, p_VC: np.ndarray) -> None:
+        """Move V's origin in W by the mean position residual of the poses rejected in a row, and
+        anchor V at this pose: after ``vision.vo_reset_after_s`` of rejection the VO's map is taken
+        to have jumped (as PX4's EKF2 resets to external vision after a fusion timeout). Anchored
+        here, a later change of the scale turns about this pose, not about one from before the
+        jump. Only the translation: a rotation taken from one frame would carry that frame's
+        attitude error into every later pose; the scale and the VO's error states are kept (their
+        covariance too: the anchor's is then only approximate)."""
         shift = -np.mean(self.rejected_r_p, axis=0)
         log.warning("VO rejected for %.2f s (since t = %.2f s): V moved by %.2f m in W at t = %.2f s",
                     t_s - self.rejected_since_s, self.rejected_since_s, float(np.linalg.norm(shift)), t_s)
         if self.anchor_states:
-            kf.shift_block("p_WC0", shift)
+            R_WV, lam = kf.aug_x["theta_WV"], float(kf.aug_x["lambda"][0])
+            kf.shift_block("p_WC0", lam * R_WV @ (p_VC - self.first.p_VC) + shift)
+            self.first = dataclasses.replace(self.first, p_VC=p_VC)
         else:
             a = self.anchor
-            self.anchor = VoAnchor(a.R_WV, a.p_WC_k0 + shift, a.p_VC_k0, a.segment)
+            p_WC = a.T_WV(self.scale_value)[:3, :3] @ (self.scale_value * p_VC) + a.T_WV(self.scale_value)[:3, 3]
+            self.anchor = VoAnchor(a.R_WV, p_WC + shift, p_VC, a.segment)
         self.pairs.frames.clear()
         self.rejected_since_s, self.rejected_r_p = None, []
         self.resets.append(t_s)
