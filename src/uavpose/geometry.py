@@ -161,6 +161,22 @@ def quat_wxyz_to_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate([q_wxyz[..., 1:4], q_wxyz[..., 0:1]], axis=-1)
 
 
+def quats_mul(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton product ``q_a ⊗ q_b`` of ``[w, x, y, z]`` arrays, broadcasting (.., 4)."""
+    a, b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
+    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        axis=-1,
+    )
+
+
 def quats_to_rots(q: np.ndarray) -> np.ndarray:
     """Vectorised :func:`quat_to_rot` for an (N, 4) array of ``[w, x, y, z]``."""
     q = np.asarray(q, dtype=float)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 from eval_helpers import GT_PATH
 
-from uavpose.eval.trajectory import Trajectory, read_tum
+from uavpose.eval.trajectory import read_tum
+from uavpose.io.trajectory import Trajectory
 
 
 @pytest.fixture(scope="session")

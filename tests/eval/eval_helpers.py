@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uavpose.eval.trajectory import Trajectory
+from uavpose.io.trajectory import Trajectory
 from uavpose.geometry import quat_exp, quat_mul
 
 REPO = Path(__file__).resolve().parents[2]

@@ -14,7 +14,8 @@ from evo.core.units import Unit
 from uavpose.eval.alignment import align
 from uavpose.eval.association import associate, associate_trajectories
 from uavpose.eval.metrics import ate, rpe
-from uavpose.eval.trajectory import Trajectory, read_tum
+from uavpose.eval.trajectory import read_tum
+from uavpose.io.trajectory import Trajectory
 
 from eval_helpers import PEERS, peer_path
 

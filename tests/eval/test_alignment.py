@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from uavpose.errors import InputError
 from uavpose.eval.alignment import Alignment, align
 from uavpose.eval.metrics import ate
-from uavpose.eval.trajectory import Trajectory
+from uavpose.io.trajectory import Trajectory
 from uavpose.geometry import make_pose, pose_inv, quat_to_rot, rot_to_quat, so3_exp
 
 

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from uavpose.errors import InputError
 from uavpose.eval.alignment import Alignment
 from uavpose.eval.compare import compare, format_comparison
-from uavpose.eval.trajectory import Trajectory
+from uavpose.io.trajectory import Trajectory
 
 
 def test_synthetic_offsets_vanish_after_se3_but_not_without_alignment():
@@ -115,12 +115,12 @@ def test_cli_eval_with_a_kalibr_camchain(tmp_path, capsys):
     from uavpose.dataset import CameraModel
     from uavpose.eval.compare import camera_trajectory
     from uavpose.io.kalibr import write_kalibr_camchain
-    from uavpose.io.trajectory import Trajectory as IoTrajectory, write_tum
+    from uavpose.io.trajectory import write_tum
 
     gt = synthetic_trajectory(seed=4)
     cam = camera_trajectory(gt, T_BC_FORWARD)
-    write_tum(IoTrajectory(gt.t_s, gt.p, gt.q_wxyz, 0), tmp_path / "gt.tum")
-    write_tum(IoTrajectory(cam.t_s, cam.p, cam.q_wxyz, 0), tmp_path / "vo.tum")
+    write_tum(Trajectory(gt.t_s, gt.p, gt.q_wxyz, 0), tmp_path / "gt.tum")
+    write_tum(Trajectory(cam.t_s, cam.p, cam.q_wxyz, 0), tmp_path / "vo.tum")
     write_kalibr_camchain(CameraModel(752, 480, 458.0, 457.0, 367.0, 248.0), T_BC_FORWARD, tmp_path / "camchain.yaml")
     args = ["eval", str(tmp_path / "vo.tum"), "--gt", str(tmp_path / "gt.tum"), "--json", str(tmp_path / "r.json")]
     assert main(args + ["--camera", str(tmp_path / "camchain.yaml")]) == 0

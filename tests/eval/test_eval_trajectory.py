@@ -8,8 +8,8 @@ from eval_helpers import synthetic_trajectory
 
 from uavpose.errors import InputError
 from uavpose.eval.association import associate
-from uavpose.eval.trajectory import Trajectory, as_trajectory, format_tum, load_trajectory, path_lengths, read_tum
-from uavpose.io.trajectory import Trajectory as IoTrajectory
+from uavpose.eval.trajectory import as_trajectory, format_tum, load_trajectory, path_lengths, read_tum
+from uavpose.io.trajectory import Trajectory
 
 
 def test_arrays_are_private_read_only_copies():
@@ -48,8 +48,8 @@ def test_tum_round_trip(tmp_path):
 def test_io_trajectories_on_one_clock_associate_across_epochs():
     t_ns = 1_403_715_273_262_142_976 + np.arange(50) * 5_000_000
     q = np.tile([1.0, 0, 0, 0], (50, 1))
-    a = IoTrajectory((t_ns - t_ns[0]) / 1e9, np.zeros((50, 3)), q, int(t_ns[0]))
-    b = IoTrajectory((t_ns[10:] - t_ns[10]) / 1e9, np.zeros((40, 3)), q[10:], int(t_ns[10]))
+    a = Trajectory((t_ns - t_ns[0]) / 1e9, np.zeros((50, 3)), q, int(t_ns[0]))
+    b = Trajectory((t_ns[10:] - t_ns[10]) / 1e9, np.zeros((40, 3)), q[10:], int(t_ns[10]))
     i_a, i_b = associate(as_trajectory(a).t_s, as_trajectory(b).t_s, max_gap_s=1e-4)
     np.testing.assert_array_equal(i_a, np.arange(10, 50))
     np.testing.assert_array_equal(i_b, np.arange(40))

@@ -8,7 +8,7 @@ from eval_helpers import synthetic_trajectory
 
 from uavpose.errors import InputError
 from uavpose.eval.metrics import PAPER_TABLE2, ate, error_stats, format_table2, rpe, rpe_segments, table2_blocks
-from uavpose.eval.trajectory import Trajectory, from_rotations
+from uavpose.io.trajectory import Trajectory, from_rotations
 from uavpose.geometry import rots_to_rpy, rpy_to_rot
 
 

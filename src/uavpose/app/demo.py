@@ -14,13 +14,12 @@ import numpy as np
 from ..config import Config, VisionConfig, dump_yaml
 from ..dataset import Dataset
 from ..eval.table2 import AXES, STATS, table2_blocks
-from ..eval.trajectory import Trajectory
 from ..filter.eskf import NominalState
 from ..eval.consistency import anees_over_runs, gated_chi2_bounds, nees, nees_summary, nis_summary, state_error_vector
 from ..eval.report import write_report
 from ..io.atomic import atomic_write_text
 from ..io.output_folder import output_folder
-from ..io.trajectory import Trajectory as IoTrajectory, write_tum
+from ..io.trajectory import Trajectory, write_tum
 from ..pipeline import RunResult, run_pipeline
 from .run_folder import write_innovations, write_scale, write_states
 from ..sim.config import TRACK_LENGTH_M, RangeSimConfig, SimConfig
@@ -193,8 +192,8 @@ def for_json(m: dict) -> dict:
 
 def write_run(d: Path, ds: Dataset, res: RunResult, m: dict, cfg: "DemoConfig", report: bool = True) -> None:
     """The run folder of one seed, as :mod:`uavpose.eval.run_files` documents it, then report.html."""
-    write_tum(IoTrajectory(res.t_s, res.p_WB, res.q_WB, ds.t0_ns), d / "trajectory.tum")
-    write_tum(IoTrajectory(ds.truth.t_s, ds.truth.p_WB, ds.truth.q_WB, ds.t0_ns), d / "groundtruth.tum")
+    write_tum(Trajectory(res.t_s, res.p_WB, res.q_WB, ds.t0_ns), d / "trajectory.tum")
+    write_tum(Trajectory(ds.truth.t_s, ds.truth.p_WB, ds.truth.q_WB, ds.t0_ns), d / "groundtruth.tum")
     write_states(d / "states.csv", res, ds.t0_ns)
     write_innovations(d / "innovations.csv", res, ds.t0_ns)
     write_scale(d, res, ds.t0_ns)

@@ -44,7 +44,7 @@ from ..eval.alignment import align
 from ..eval.association import associate_trajectories
 from ..eval.metrics import ate
 from ..eval.table2 import table2_blocks
-from ..eval.trajectory import Trajectory
+from ..io.trajectory import Trajectory
 from ..geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
 from ..io import read_dataset, read_trajectory
 from ..io.assemble import to_seconds

@@ -18,7 +18,6 @@ from ..config import Config, dump_yaml
 from ..dataset import Dataset
 from ..errors import UavposeError
 from ..eval.run_files import INNOVATION_COLUMNS, SCALE_COLUMNS, SCALE_PAIR_COLUMNS, STATE_COLUMNS
-from ..eval.trajectory import Trajectory as EvalTrajectory
 from ..io.assemble import to_ns
 from ..io.atomic import atomic_open, atomic_write_text
 from ..io.trajectory import Trajectory, format_seconds, write_tum
@@ -111,7 +110,7 @@ def write_scale(run_dir: Path, res: RunResult, t0_ns: int) -> None:
 
 
 def write_run_folder(run_dir: Path, ds: Dataset, res: RunResult, cfg: Config, summary: dict,
-                     truth_W: EvalTrajectory | None, replayed: np.ndarray | None = None) -> None:
+                     truth_W: Trajectory | None, replayed: np.ndarray | None = None) -> None:
     """Every file of the run folder into ``run_dir``; ``report.html`` last (a failure there is
     recorded in ``summary.json``, the other files stay)."""
     write_tum(Trajectory(res.t_s, res.p_WB, res.q_WB, ds.t0_ns), run_dir / "trajectory.tum")

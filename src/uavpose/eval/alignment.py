@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import rot_to_quat
-from .trajectory import Trajectory, as_trajectory, quats_mul
+from ..geometry import quats_mul, rot_to_quat
+from ..io.trajectory import Trajectory
+from .trajectory import as_trajectory
 
 METHODS = ("se3", "sim3", "posyaw", "origin", "none")
 

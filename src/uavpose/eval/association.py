@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .trajectory import Trajectory, as_trajectory
+from ..io.trajectory import Trajectory
+from .trajectory import as_trajectory
 
 
 def _nearest(short: np.ndarray, long: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,12 +14,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import quats_to_rots, rot_to_quat
+from ..geometry import quats_mul, quats_to_rots, rot_to_quat
+from ..io.trajectory import Trajectory
 from .alignment import align as align_fn
 from .association import associate_trajectories
 from .metrics import ate, rpe
 from .table2 import format_table2, paired_blocks
-from .trajectory import Trajectory, as_trajectory, load_trajectory, quats_mul
+from .trajectory import as_trajectory, load_trajectory
 
 
 def _load(item: Any) -> tuple[Trajectory, str | None]:

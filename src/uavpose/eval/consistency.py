@@ -19,7 +19,7 @@ import numpy as np
 from scipy.stats import chi2, gamma
 
 from ..errors import InputError
-from .trajectory import quats_mul
+from ..geometry import quats_mul
 
 
 def _rows(name: str, a: Any, width: int) -> np.ndarray:

@@ -22,8 +22,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..io.trajectory import Trajectory
 from .table2 import PAPER_TABLE2, format_table2, table2_blocks
-from .trajectory import Trajectory, as_trajectory, path_lengths
+from .trajectory import as_trajectory, path_lengths
 
 __all__ = [
     "PAPER_TABLE2",

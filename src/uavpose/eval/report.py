@@ -20,6 +20,7 @@ from ..errors import InputError
 from ..geometry import quats_to_rots, rots_to_rpy
 from ..io.atomic import atomic_write_text
 from ..io.output_folder import MARKER, final_name
+from ..io.trajectory import Trajectory
 from . import plots
 from .association import associate, associate_trajectories
 from .consistency import nis_summary
@@ -37,7 +38,7 @@ from .run_files import (
     table2_rows,
 )
 from .table2 import PAPER_TABLE2, TABLE_AXES, STATS, axis_errors, format_table2, table2_blocks
-from .trajectory import Trajectory, load_trajectory
+from .trajectory import load_trajectory
 
 TEMPLATES = Path(__file__).parent / "templates"
 DEFAULT_GATE_PROBABILITY = 0.999  # DESIGN.md 3.3, used when config.yaml does not say

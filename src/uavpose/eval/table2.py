@@ -16,8 +16,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import rots_to_rpy, wrap_angle
+from ..io.trajectory import Trajectory
 from .association import associate_trajectories
-from .trajectory import Trajectory
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 TABLE_AXES = ("x", "y", "roll", "pitch", "yaw")  # the paper's columns

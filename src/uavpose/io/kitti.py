@@ -4,22 +4,20 @@ Each pose line is ``T_0i`` = pose of camera frame i in camera frame 0, a 3x4 ``[
 (KITTI devkit readme). Line i of the times file (seconds) belongs to pose line i. A pose line that
 is malformed (not 12 numbers, non-finite, ``R`` not a rotation to 1e-3) is skipped and counted; the
 times file must be clean and as long as the pose file, or the pairing would be guesswork.
-Without a times file ``t_s`` is the frame index and ``t0_ns`` is None.
+Without a times file ``t_s`` is the frame index and ``t0_ns`` is None. The poses become a
+:class:`~uavpose.io.trajectory.Trajectory` in :mod:`uavpose.io.trajectory`; this module only parses.
 """
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import numpy as np
 
 from ..dataset import CameraModel
 from ..errors import InputError
-from ..geometry import rots_to_quats
 from .table import ReadReport, check_report, parse_ns
 
-log = logging.getLogger(__name__)
 _ROT_TOL = 1e-3  # |R^T R - I| and |det R - 1| tolerated in a pose line [-]
 
 
@@ -58,49 +56,40 @@ def read_times(path: str | Path) -> np.ndarray:
     return t
 
 
-def read_kitti_poses(path: str | Path, times: str | Path | None = None, t0_ns: int | None = None):
-    """Read KITTI poses (+ times) into a :class:`~uavpose.io.trajectory.Trajectory`."""
-    from .trajectory import Trajectory
-    from .assemble import to_seconds
+def _pose_problem(text: str) -> tuple[np.ndarray | None, str]:
+    """The 3x4 ``[R | t]`` of one pose line, or None and what is wrong with it."""
+    try:
+        v = np.array([float(f) for f in text.split()])
+    except ValueError:
+        return None, "a field is not a number"
+    if v.shape != (12,):
+        return None, f"expected 12 fields, got {v.size}"
+    if not np.isfinite(v).all():
+        return None, "non-finite value"
+    r = v.reshape(3, 4)[:, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > _ROT_TOL or abs(np.linalg.det(r) - 1) > _ROT_TOL:
+        return None, "rotation block is not a rotation"
+    return v.reshape(3, 4), ""
 
+
+def read_pose_matrices(path: str | Path) -> tuple[np.ndarray, list[int], int, ReadReport]:
+    """KITTI pose lines of ``path``: matrices (M, 3, 4) of the good lines, their indices among the
+    N data lines, N, and the row report (malformed lines skipped and counted)."""
     path = Path(path)
     lines = _data_lines(path)
     rep = ReadReport(rows=len(lines))
     mats, idx = [], []
     for k, (line_no, text) in enumerate(lines):
-        problem = ""
-        try:
-            v = np.array([float(f) for f in text.split()])
-        except ValueError:
-            v, problem = None, "a field is not a number"
-        if v is not None and v.shape != (12,):
-            problem = f"expected 12 fields, got {v.size}"
-        elif v is not None and not np.isfinite(v).all():
-            problem = "non-finite value"
-        elif v is not None:
-            r = v.reshape(3, 4)[:, :3]
-            if np.abs(r.T @ r - np.eye(3)).max() > _ROT_TOL or abs(np.linalg.det(r) - 1) > _ROT_TOL:
-                problem = "rotation block is not a rotation"
+        m, problem = _pose_problem(text)
         if problem:
             rep.malformed += 1
             rep.note(line_no, problem)
             continue
-        mats.append(v.reshape(3, 4))
+        mats.append(m)
         idx.append(k)
     rep.used = len(mats)
     check_report(rep, path, "kitti")
-    times_path = Path(times) if times is not None else find_times_file(path)
-    m = np.array(mats)
-    if times_path is None:
-        log.warning("%s: no KITTI times file found; t_s is the frame index", path)
-        return Trajectory(np.array(idx, dtype=float), m[:, :, 3], rots_to_quats(m[:, :, :3]), None,
-                          report=rep.as_dict())
-    t_ns = read_times(times_path)
-    if len(t_ns) != len(lines):
-        raise InputError(f"{times_path}: {len(t_ns)} times for {len(lines)} poses in {path}")
-    t_ns = t_ns[idx]
-    t0 = int(t_ns[0]) if t0_ns is None else int(t0_ns)
-    return Trajectory(to_seconds(t_ns, t0), m[:, :, 3], rots_to_quats(m[:, :, :3]), t0, report=rep.as_dict())
+    return np.array(mats), idx, len(lines), rep
 
 
 def read_kitti_calib(path: str | Path, width: int, height: int, camera: str = "P0") -> CameraModel:

@@ -4,7 +4,21 @@ A :class:`Trajectory` holds poses ``T_WB`` (or whatever pose the file holds; DES
 ``t_s`` float64 seconds since ``t0_ns`` (int64 ns on the file's clock; None when the file has no
 clock, i.e. KITTI poses without a times file, where ``t_s`` is the frame index), positions ``p``
 (N, 3) [m], Hamilton quaternions ``q_wxyz`` (N, 4), and, from EuRoC ground truth, ``v`` [m/s],
-``b_g`` [rad/s], ``b_a`` [m/s^2]. Files storing ``x y z w`` are reordered here.
+``b_g`` [rad/s], ``b_a`` [m/s^2]. Files storing ``x y z w`` are reordered here. It is the one
+trajectory type of the package: the readers return it and ``uavpose.eval`` consumes it.
+
+Rules checked at construction (as evo's ``PoseTrajectory3D.check`` would have them):
+
+* ``t_s`` (N,), every array (N, width), all finite;
+* ``t_s`` strictly increasing (a repeated stamp is an error: evo's check refuses duplicates, and
+  a pose pair with dt = 0 has no velocity);
+* quaternions unit to 1e-3 (the readers' malformed-row tolerance), then renormalised
+  ``q / |q|``, except on a trajectory with a clock (``t0_ns`` set: a file's or a dataset's
+  record), which keeps quaternions unit to 1e-12 bit for bit so read -> write -> read is exact.
+  Dividing by a norm that rounds to 1 still moves the last bit, and the evaluation numbers
+  (clockless trajectories, absolute seconds) were computed on the renormalised values;
+* arrays are private read-only copies: no function can change a trajectory it was given (evo's
+  ``align`` changes its input in place; STYLE.md).
 
 Format detection of :func:`read_trajectory` with ``fmt="auto"`` (the first data row decides):
 
@@ -23,6 +37,7 @@ read -> write -> read reproduces the trajectory.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,19 +48,61 @@ from ..geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, quats_to_rots, rots
 from .assemble import to_ns, to_seconds
 from .atomic import atomic_write_text
 from .checks import unit_quaternion_rows
+from .kitti import find_times_file, read_pose_matrices, read_times
 from .table import Table, finish, read_table
 
+log = logging.getLogger(__name__)
 FORMATS = ("tum", "orbslam3", "kitti", "euroc_gt")
 _NS_STAMP_MIN = 1e14  # a first field at least this large is a stamp in ns (rule 3 above)
+_UNIT_TOL = 1e-3  # |q| - 1 beyond this is not a unit quaternion (as io.checks.unit_quaternion_rows)
+_EXACT_TOL = 1e-12  # |q| - 1 within this is kept bit for bit (exact round trips)
 EUROC_GT_HEADER = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], "
                    "q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], "
                    "b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], "
                    "b_a_RS_S_z [m s^-2]")
 
 
+def _read_only(a: np.ndarray, name: str, width: int | None, n: int | None) -> np.ndarray:
+    """A finite float copy of ``a`` of shape (n,) or (n, width), made read-only."""
+    a = np.array(a, dtype=float, copy=True)
+    tail = () if width is None else (width,)
+    if a.ndim != 1 + len(tail) or a.shape[1:] != tail or (n is not None and len(a) != n):
+        want = ("N" if n is None else n,) + tail
+        raise InputError(f"trajectory.{name}: expected shape {want}, got {a.shape}")
+    if not np.isfinite(a).all():
+        row = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise InputError(f"trajectory.{name}: non-finite value at row {row}")
+    a.flags.writeable = False
+    return a
+
+
+def _increasing(t: np.ndarray) -> None:
+    dt = np.diff(t)
+    if (dt < 0).any():
+        raise InputError(f"trajectory.t_s: time goes backwards at row {int(np.argmax(dt < 0)) + 1}")
+    if (dt == 0).any():
+        raise InputError(f"trajectory.t_s: repeated stamp at row {int(np.argmax(dt == 0)) + 1} "
+                         f"(stamps must be strictly increasing)")
+
+
+def _unit(q: np.ndarray, keep_exact: bool) -> np.ndarray:
+    norms = np.linalg.norm(q, axis=1)
+    off = np.abs(norms - 1.0)
+    if (off > _UNIT_TOL).any():
+        row = int(np.argmax(off > _UNIT_TOL))
+        raise InputError(f"trajectory.q_wxyz: not a unit quaternion at row {row} (|q| = {norms[row]:.6f})")
+    if not keep_exact or (off > _EXACT_TOL).any():
+        q = q / norms[:, None]
+        q.flags.writeable = False
+    return q
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """Timed poses; ``t_s`` seconds since ``t0_ns`` (strictly increasing), ``q_wxyz`` Hamilton."""
+    """Timed poses; ``t_s`` seconds since ``t0_ns`` (strictly increasing), ``q_wxyz`` Hamilton.
+
+    Rules in the module docstring; ``report`` is the reader's row report (empty when built).
+    """
 
     t_s: np.ndarray
     p: np.ndarray
@@ -57,23 +114,16 @@ class Trajectory:
     report: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.t_s, dtype=float).reshape(-1)
-        n = len(t)
-        if (np.diff(t) <= 0).any():
-            raise InputError(f"trajectory.t_s: not strictly increasing at row {int(np.argmax(np.diff(t) <= 0)) + 1}")
+        t = _read_only(self.t_s, "t_s", None, None)
+        _increasing(t)
         object.__setattr__(self, "t_s", t)
         for name in ("p", "q_wxyz", "v", "b_g", "b_a"):
             a = getattr(self, name)
-            if a is None:
-                continue
-            a = np.asarray(a, dtype=float)
-            width = 4 if name == "q_wxyz" else 3
-            if a.shape != (n, width) or not np.isfinite(a).all():
-                raise InputError(f"trajectory.{name}: expected finite ({n}, {width}), got {a.shape}")
-            object.__setattr__(self, name, a)
-        norms = np.linalg.norm(self.q_wxyz, axis=1)
-        if (np.abs(norms - 1.0) > 1e-12).any():  # unit ones are kept bit for bit (exact round trips)
-            object.__setattr__(self, "q_wxyz", self.q_wxyz / norms[:, None])
+            if a is not None:
+                object.__setattr__(self, name, _read_only(a, name, 4 if name == "q_wxyz" else 3, len(t)))
+        object.__setattr__(self, "q_wxyz", _unit(self.q_wxyz, keep_exact=self.t0_ns is not None))
+        if self.t0_ns is not None:
+            object.__setattr__(self, "t0_ns", int(self.t0_ns))
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -88,6 +138,28 @@ class Trajectory:
         """The same trajectory with ``t_s`` counted from ``t0_ns`` (e.g. a dataset's epoch)."""
         return Trajectory(to_seconds(self.t_ns(), t0_ns), self.p, self.q_wxyz, int(t0_ns),
                           self.v, self.b_g, self.b_a, self.report)
+
+    def rotations(self) -> np.ndarray:
+        """``R_WB`` for every pose, (N, 3, 3)."""
+        return quats_to_rots(self.q_wxyz)
+
+    def poses(self) -> np.ndarray:
+        """``T_WB`` for every pose, (N, 4, 4)."""
+        t = np.zeros((len(self), 4, 4))
+        t[:, :3, :3] = self.rotations()
+        t[:, :3, 3] = self.p
+        t[:, 3, 3] = 1.0
+        return t
+
+    def subset(self, idx: np.ndarray | slice | list) -> Trajectory:
+        """A new trajectory with the poses at ``idx`` (an index array, slice or boolean mask)."""
+        extra = {k: None if a is None else a[idx] for k, a in (("v", self.v), ("b_g", self.b_g), ("b_a", self.b_a))}
+        return Trajectory(self.t_s[idx], self.p[idx], self.q_wxyz[idx], self.t0_ns, report=self.report, **extra)
+
+
+def from_rotations(t_s: np.ndarray, p: np.ndarray, r: np.ndarray, t0_ns: int | None = None) -> Trajectory:
+    """Trajectory from positions and rotation matrices ``R_WB`` (N, 3, 3)."""
+    return Trajectory(t_s, p, rots_to_quats(r), t0_ns)
 
 
 # ------------------------------------------------------------------------------------- reading
@@ -149,10 +221,25 @@ def read_trajectory(path: str | Path, fmt: str = "auto", times: str | Path | Non
             extra = {"v": tab.values[:, 7:10], "b_g": tab.values[:, 10:13], "b_a": tab.values[:, 13:16]}
         return _from_ns(tab, tab.values[:, 0:3], tab.values[:, 3:7], t0_ns, **extra)
     if fmt == "kitti":
-        from .kitti import read_kitti_poses
-
         return read_kitti_poses(path, times, t0_ns)
     raise InputError(f"{path}: unknown trajectory format {fmt!r} (one of auto, {', '.join(FORMATS)})")
+
+
+def read_kitti_poses(path: str | Path, times: str | Path | None = None, t0_ns: int | None = None) -> Trajectory:
+    """KITTI poses (+ times, found by :func:`uavpose.io.kitti.find_times_file` unless given)."""
+    path = Path(path)
+    m, idx, n_lines, rep = read_pose_matrices(path)
+    times_path = Path(times) if times is not None else find_times_file(path)
+    if times_path is None:
+        log.warning("%s: no KITTI times file found; t_s is the frame index", path)
+        return Trajectory(np.array(idx, dtype=float), m[:, :, 3], rots_to_quats(m[:, :, :3]), None,
+                          report=rep.as_dict())
+    t_ns = read_times(times_path)
+    if len(t_ns) != n_lines:
+        raise InputError(f"{times_path}: {len(t_ns)} times for {n_lines} poses in {path}")
+    t_ns = t_ns[idx]
+    t0 = int(t_ns[0]) if t0_ns is None else int(t0_ns)
+    return Trajectory(to_seconds(t_ns, t0), m[:, :, 3], rots_to_quats(m[:, :, :3]), t0, report=rep.as_dict())
 
 
 def _from_ns(tab: Table, p: np.ndarray, q: np.ndarray, t0_ns: int | None, **extra: np.ndarray) -> Trajectory:
@@ -222,8 +309,3 @@ def write_trajectory(traj: Trajectory, path: str | Path, fmt: str) -> None:
     if fmt not in writers:
         raise InputError(f"{path}: unknown trajectory format {fmt!r} (one of {', '.join(FORMATS)})")
     writers[fmt](traj, path)
-
-
-def from_rotations(t_s: np.ndarray, p: np.ndarray, r: np.ndarray, t0_ns: int | None = None) -> Trajectory:
-    """Trajectory from positions and rotation matrices (N, 3, 3)."""
-    return Trajectory(t_s, p, rots_to_quats(r), t0_ns)

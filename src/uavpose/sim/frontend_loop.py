@@ -32,7 +32,7 @@ from ..dataset import CameraModel, Dataset, ImageStream, VoStream
 from ..errors import InputError
 from ..eval.alignment import Alignment, align
 from ..eval.metrics import ate
-from ..eval.trajectory import Trajectory
+from ..io.trajectory import Trajectory
 from ..geometry import quats_to_rots, rots_to_quats
 from ..io.output_folder import output_folder
 from ..io.png import encode_png_gray
