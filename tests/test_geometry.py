@@ -19,12 +19,15 @@ from uavpose.geometry import (
     quat_to_rotvec,
     quat_wxyz_to_xyzw,
     quat_xyzw_to_wxyz,
+    quats_mul,
     quats_to_rots,
+    quats_to_rots_scipy,
     right_jacobian,
     right_jacobian_inv,
     rot_to_quat,
     rot_to_rpy,
     rots_to_quats,
+    rots_to_quats_scipy,
     rots_to_rpy,
     rpy_to_rot,
     skew,
@@ -164,6 +167,22 @@ def test_quat_mul_matches_rotation_composition() -> None:
         np.testing.assert_allclose(quat_to_rot(qp), quat_to_rot(q) @ quat_to_rot(p), rtol=0, atol=1e-15)
     # not commutative: q (x) p != p (x) q for generic rotations
     assert not _same_quat(quat_mul(q, p), quat_mul(p, q), 1e-6)
+
+
+def test_quats_mul_is_quat_mul_row_by_row() -> None:
+    rng = _rng()
+    q = np.array([quat_normalize(rng.normal(size=4)) for _ in range(50)])
+    p = np.array([quat_normalize(rng.normal(size=4)) for _ in range(50)])
+    np.testing.assert_array_equal(quats_mul(q, p), np.array([quat_mul(a, b) for a, b in zip(q, p)]))
+    np.testing.assert_array_equal(quats_mul(q, p[0]), np.array([quat_mul(a, p[0]) for a in q]))
+
+
+def test_scipy_conversions_agree_with_ours() -> None:
+    r = Rotation.random(50, random_state=4).as_matrix()
+    q = rots_to_quats_scipy(r)
+    assert (q[:, 0] >= 0).all()
+    np.testing.assert_allclose(q, rots_to_quats(r), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(quats_to_rots_scipy(q), quats_to_rots(q), rtol=0, atol=1e-14)
 
 
 def test_quat_conj_is_inverse() -> None:

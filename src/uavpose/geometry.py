@@ -1,4 +1,4 @@
-"""SO(3) and Hamilton quaternions (DESIGN.md section 2). numpy only.
+"""SO(3) and Hamilton quaternions (DESIGN.md section 2). numpy only (scipy in the two ``*_scipy`` conversions).
 
 Conventions: quaternions are Hamilton, stored ``[w, x, y, z]``; ``q_AB`` maps vectors in B to A.
 ``skew(a) @ b == cross(a, b)``. Rotation vectors use the right (local) perturbation
@@ -198,6 +198,22 @@ def rots_to_quats(r: np.ndarray) -> np.ndarray:
     """Vectorised :func:`rot_to_quat` for an (N, 3, 3) array."""
     return np.array([rot_to_quat(m) for m in np.asarray(r, dtype=float)]).reshape(-1, 4)
 
+
+
+def rots_to_quats_scipy(r: np.ndarray) -> np.ndarray:
+    """:func:`rots_to_quats` by scipy's algorithm, w >= 0: the simulator generates its truth and VO
+    with it. The two agree to 1 ulp but not bit for bit, and simulated datasets keep their values."""
+    from scipy.spatial.transform import Rotation  # scipy only where this is called
+
+    q = quat_xyzw_to_wxyz(Rotation.from_matrix(np.asarray(r, dtype=float)).as_quat())
+    return np.where(q[:, :1] < 0.0, -q, q)
+
+
+def quats_to_rots_scipy(q: np.ndarray) -> np.ndarray:
+    """:func:`quats_to_rots` by scipy's algorithm (the simulator's; see :func:`rots_to_quats_scipy`)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(quat_wxyz_to_xyzw(q)).as_matrix()
 
 # ---------------------------------------------------------------- Euler angles (reporting only)
 

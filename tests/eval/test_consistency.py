@@ -20,7 +20,7 @@ from uavpose.eval.consistency import (
     pose_error_vector,
     state_error_vector,
 )
-from uavpose.geometry import quat_exp, quat_mul
+from uavpose.geometry import quat_exp, quat_mul, quat_xyzw_to_wxyz
 
 
 def random_spd(rng: np.random.Generator, n: int, d: int) -> np.ndarray:
@@ -83,7 +83,7 @@ class TestPoseError:
     def test_attitude_part_matches_scipy(self):
         rng = np.random.default_rng(2)
         r_est, r_gt = Rotation.random(20, random_state=rng), Rotation.random(20, random_state=rng)
-        to_wxyz = lambda r: r.as_quat()[:, [3, 0, 1, 2]]  # noqa: E731
+        to_wxyz = lambda r: quat_xyzw_to_wxyz(r.as_quat())  # noqa: E731
         err = pose_error_vector(np.zeros((20, 3)), to_wxyz(r_est), np.zeros((20, 3)), to_wxyz(r_gt))
         np.testing.assert_allclose(err[:, 3:], (r_est.inv() * r_gt).as_rotvec(), atol=1e-12)
 

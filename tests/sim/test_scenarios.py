@@ -9,10 +9,9 @@ import pytest
 
 from uavpose.config import ScaleConfig
 from uavpose.errors import ConfigError
-from uavpose.geometry import rots_to_rpy
+from uavpose.geometry import quats_to_rots_scipy, rots_to_rpy
 from uavpose.sim.config import SimConfig
 from uavpose.sim.scenarios import default_config, sim_metadata, simulate
-from uavpose.sim.trajectory import quats_to_rots_wxyz
 
 STREAMS = {
     "imu": ("t_s", "gyro_rad_s", "acc_m_s2"),
@@ -65,7 +64,7 @@ class TestPaperOutdoor:
         still = paper0_clean.imu.t_s <= 6.0
         assert np.abs(paper0_clean.imu.gyro_rad_s[still]).max() == 0.0
         np.testing.assert_allclose(paper0_clean.imu.acc_m_s2[still], np.tile([0, 0, 9.81], (still.sum(), 1)), atol=1e-12)
-        yaw = rots_to_rpy(quats_to_rots_wxyz(paper0.truth.q_WB[:1]))[0, 2]
+        yaw = rots_to_rpy(quats_to_rots_scipy(paper0.truth.q_WB[:1]))[0, 2]
         assert np.degrees(yaw) == pytest.approx(30.0)
         np.testing.assert_array_equal(paper0.truth.p_WB[0], 0.0)
 

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from uavpose.config import ImuConfig
+from uavpose.geometry import quats_to_rots_scipy
 from uavpose.sim.config import RangeSimConfig, SimConfig, noise_free
 from uavpose.sim.scenarios import default_config, simulate
 from uavpose.sim.sensors import earth_field_W, simulate_range, true_range
-from uavpose.sim.trajectory import Kinematics, quats_to_rots_wxyz
+from uavpose.sim.trajectory import Kinematics
 
 
 class TestImu:
@@ -51,7 +52,7 @@ class TestMagnetometer:
     def test_direction_matches_inclination_and_declination(self, paper0_clean):
         d = paper0_clean
         idx = np.searchsorted(d.truth.t_s, d.mag.t_s)
-        R = quats_to_rots_wxyz(d.truth.q_WB[idx])
+        R = quats_to_rots_scipy(d.truth.q_WB[idx])
         m_W = np.einsum("nij,nj->ni", R, d.mag.field_B)
         dip = np.degrees(np.arctan2(-m_W[:, 2], np.linalg.norm(m_W[:, :2], axis=1)))
         dec = np.degrees(np.arctan2(m_W[:, 0], m_W[:, 1]))
@@ -88,7 +89,7 @@ class TestRange:
     def test_noise_free_matches_geometry(self, paper0_clean):
         d = paper0_clean
         idx = np.searchsorted(d.truth.t_s, d.range.t_s)
-        R = quats_to_rots_wxyz(d.truth.q_WB[idx])
+        R = quats_to_rots_scipy(d.truth.q_WB[idx])
         p_WR = d.truth.p_WB[idx] + R @ np.array([0.0, 0.0, -0.1])
         down = R[:, 2, 2]  # the beam is -z_B: its cosine to the downward vertical is R[2, 2]
         expected = (p_WR[:, 2] + 0.4) / down

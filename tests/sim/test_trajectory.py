@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from uavpose.geometry import so3_log
+from uavpose.geometry import quats_to_rots_scipy, rots_to_quats_scipy, so3_log
 from uavpose.sim.config import TrajectoryConfig
 from uavpose.sim.flight import flight_kinematics, profile, smoothstep
 from uavpose.sim.scenarios import default_config
-from uavpose.sim.trajectory import circle, coning, constant_rate, quats_to_rots_wxyz, rots_to_quats_wxyz
+from uavpose.sim.trajectory import circle, coning, constant_rate
 
 from ._integrate import integrate_imu
 
@@ -31,7 +31,7 @@ class TestAnalyticMotions:
     def test_integrated_imu_reproduces_truth(self, make):
         d = make()
         tr = d.truth
-        R_true = quats_to_rots_wxyz(tr.q_WB)
+        R_true = quats_to_rots_scipy(tr.q_WB)
         R, v, p = integrate_imu(d.imu.t_s, d.imu.gyro_rad_s, d.imu.acc_m_s2, R_true[0], tr.v_WB[0], tr.p_WB[0], G)
         att = np.linalg.norm(Rotation.from_matrix(np.einsum("nji,njk->nik", R_true, R)).as_rotvec(), axis=1)
         # coning at 2*pi rad/s is the hard case for a 2-sample algorithm at 200 Hz (error ~1e-4 rad)
@@ -45,7 +45,7 @@ class TestAnalyticMotions:
 
         def rot(t):
             q = np.array([[np.cos(b / 2), np.sin(b / 2) * np.cos(w * t), np.sin(b / 2) * np.sin(w * t), 0.0]])
-            return quats_to_rots_wxyz(q)[0]
+            return quats_to_rots_scipy(q)[0]
 
         for k in (0, 57, 1234):
             np.testing.assert_allclose(d.imu.gyro_rad_s[k], _numeric_rate(rot, d.imu.t_s[k]), atol=1e-8)
@@ -58,9 +58,9 @@ class TestAnalyticMotions:
         np.testing.assert_allclose(d.imu.gyro_rad_s[:, 2], 0.5, atol=1e-15)
 
     def test_quaternion_round_trip_and_sign(self):
-        q = rots_to_quats_wxyz(Rotation.random(50, random_state=3).as_matrix())
+        q = rots_to_quats_scipy(Rotation.random(50, random_state=3).as_matrix())
         assert (q[:, 0] >= 0).all()
-        np.testing.assert_allclose(rots_to_quats_wxyz(quats_to_rots_wxyz(q)), q, atol=1e-12)
+        np.testing.assert_allclose(rots_to_quats_scipy(quats_to_rots_scipy(q)), q, atol=1e-12)
 
 
 class TestProfiles:
@@ -122,7 +122,7 @@ class TestFlight:
 
         d = simulate("paper-outdoor", 0, noise_free=True)
         tr = d.truth
-        R_true = quats_to_rots_wxyz(tr.q_WB)
+        R_true = quats_to_rots_scipy(tr.q_WB)
         R, v, p = integrate_imu(d.imu.t_s, d.imu.gyro_rad_s, d.imu.acc_m_s2, R_true[0], tr.v_WB[0], tr.p_WB[0], G)
         att = np.linalg.norm(Rotation.from_matrix(np.einsum("nji,njk->nik", R_true, R)).as_rotvec(), axis=1)
         assert att.max() < 1e-5  # rad, over 130 s

@@ -9,10 +9,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from uavpose.errors import ConfigError
-from uavpose.geometry import pose_inv
+from uavpose.geometry import pose_inv, quats_to_rots_scipy
 from uavpose.sim.config import TRACK_LENGTH_M, VoSimConfig, noise_free
 from uavpose.sim.scenarios import default_config, simulate
-from uavpose.sim.trajectory import Kinematics, quats_to_rots_wxyz
+from uavpose.sim.trajectory import Kinematics
 from uavpose.sim.vo_emulator import _along_track_markov, _slow_error_ms_W, _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
 
 PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.799, "yaw_deg": 3.384}
@@ -20,7 +20,7 @@ PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.
 
 def _true_T_VC(d):
     idx = np.searchsorted(d.truth.t_s, d.vo.t_s)
-    R_WB = quats_to_rots_wxyz(d.truth.q_WB[idx])
+    R_WB = quats_to_rots_scipy(d.truth.q_WB[idx])
     T_BC = d.calib.T_BC
     R_WC = R_WB @ T_BC[:3, :3]
     p_WC = d.truth.p_WB[idx] + R_WB @ T_BC[:3, 3]
@@ -37,10 +37,10 @@ class TestNoiseFree:
     def test_poses_are_the_true_camera_in_V_over_lambda(self, paper0_clean):
         d = paper0_clean
         R_VC, p_VC_m = _true_T_VC(d)
-        np.testing.assert_allclose(quats_to_rots_wxyz(d.vo.q_VC), R_VC, atol=1e-12)
+        np.testing.assert_allclose(quats_to_rots_scipy(d.vo.q_VC), R_VC, atol=1e-12)
         np.testing.assert_allclose(d.vo.p_VC, p_VC_m / 18.265, atol=1e-12)
         np.testing.assert_allclose(d.vo.p_VC[0], 0.0, atol=1e-15)
-        np.testing.assert_allclose(quats_to_rots_wxyz(d.vo.q_VC[:1])[0], np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(quats_to_rots_scipy(d.vo.q_VC[:1])[0], np.eye(3), atol=1e-12)
         assert (d.vo.segment == 0).all()
 
     def test_vo_alone_error_is_zero(self, paper0_clean):
@@ -64,7 +64,7 @@ class TestErrorModel:
         np.testing.assert_allclose(err_C.std(axis=0), self.cfg.vo.pos_white_C_m, rtol=0.05)
         assert err_C.std(axis=0)[2] > 2.0 * err_C.std(axis=0)[0]
         # attitude untouched: position error is not coupled to attitude error
-        np.testing.assert_allclose(quats_to_rots_wxyz(d.vo.q_VC), R_VC, atol=1e-12)
+        np.testing.assert_allclose(quats_to_rots_scipy(d.vo.q_VC), R_VC, atol=1e-12)
 
     def test_attitude_noise_leaves_position_exact(self):
         d = simulate("paper-outdoor", 2, _only(self.cfg, att_white_C_deg=(3.0, 3.0, 3.0), att_drift_C_deg_sqrt_s=(0.2, 0.2, 0.2)))

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..dataset import Calibration, Dataset
 from ..errors import InputError
-from ..geometry import quat_mul
+from ..geometry import quats_mul
 from .assemble import NsStreams, build_dataset
 from .checks import check_acc, check_gyro, check_mag, unit_quaternion_rows
 from .table import ReadReport, Table, finish
@@ -125,15 +125,10 @@ def ulog_streams(data_list: Sequence[Any], source: str = "ulog") -> tuple[NsStre
         t = _stamps_ns(d, src)
         ok = ~unit_quaternion_rows(np.where(np.isfinite(q), q, 0.0)) & np.isfinite(p).all(axis=1)
         tab = _table(src, t, np.where(ok[:, None], np.hstack([p, q]), np.nan))
-        q_flu = quat_mul_rows(tab.values[:, 3:7], _Q_FRD_FLU)
+        q_flu = quats_mul(tab.values[:, 3:7], _Q_FRD_FLU)
         s.vo = {"t_ns": tab.t_ns, "p_VC": tab.values[:, 0:3], "q_VC": q_flu}
         s.reports["vehicle_visual_odometry"] = tab.report.as_dict()
     return s, calib
-
-
-def quat_mul_rows(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Row-wise ``q_i ⊗ r`` for (N, 4) ``q`` and one quaternion ``r``."""
-    return np.array([quat_mul(qi, r) for qi in q]).reshape(-1, 4)
 
 
 def _distance(items: list[Any], source: str, reports: dict) -> tuple[dict, dict]:

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from ..dataset import Calibration, Dataset, ImuStream, Truth
 from ..errors import ConfigError
-from ..geometry import rpy_to_rot
+from ..geometry import quats_to_rots_scipy, rots_to_quats_scipy, rpy_to_rot
 
 
 @dataclass(frozen=True)
@@ -34,19 +34,6 @@ class Kinematics:
     omega_B: np.ndarray
 
 
-def rots_to_quats_wxyz(r: np.ndarray) -> np.ndarray:
-    """Vectorised rotation matrices (N, 3, 3) -> Hamilton ``[w, x, y, z]`` with w >= 0."""
-    q = Rotation.from_matrix(np.asarray(r, dtype=float)).as_quat()
-    q = np.concatenate([q[:, 3:4], q[:, 0:3]], axis=1)
-    return np.where(q[:, :1] < 0.0, -q, q)
-
-
-def quats_to_rots_wxyz(q: np.ndarray) -> np.ndarray:
-    """Vectorised Hamilton ``[w, x, y, z]`` (N, 4) -> rotation matrices (N, 3, 3)."""
-    q = np.asarray(q, dtype=float)
-    return Rotation.from_quat(np.concatenate([q[:, 1:4], q[:, 0:1]], axis=1)).as_matrix()
-
-
 def specific_force_B(kin: Kinematics, gravity_m_s2: float) -> np.ndarray:
     """``f_B = R_WBᵀ (a_W − g_W)`` (DESIGN.md section 2): what a perfect accelerometer reads."""
     a_minus_g = kin.a_W + np.array([0.0, 0.0, gravity_m_s2])
@@ -60,7 +47,7 @@ def truth_of(kin: Kinematics, b_a: np.ndarray | None = None, b_g: np.ndarray | N
     return Truth(
         t_s=kin.t_s,
         p_WB=kin.p_W,
-        q_WB=rots_to_quats_wxyz(kin.R_WB),
+        q_WB=rots_to_quats_scipy(kin.R_WB),
         v_WB=kin.v_W,
         b_a=zeros if b_a is None else b_a,
         b_g=zeros if b_g is None else b_g,
@@ -134,7 +121,7 @@ def coning(
         axis=1,
     )
     zeros = np.zeros((len(t), 3))
-    kin = Kinematics(t, zeros, zeros, zeros, quats_to_rots_wxyz(q), _rates_from_quat(q, q_dot))
+    kin = Kinematics(t, zeros, zeros, zeros, quats_to_rots_scipy(q), _rates_from_quat(q, q_dot))
     return motion_dataset(kin, "coning", gravity_m_s2)
 
 

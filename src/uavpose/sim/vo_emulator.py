@@ -23,9 +23,9 @@ from scipy.spatial.transform import Rotation
 
 from ..dataset import Dataset, VoStream
 from ..errors import ConfigError
-from ..geometry import pose_inv, rots_to_rpy, wrap_angle
+from ..geometry import pose_inv, quats_to_rots_scipy, rots_to_quats_scipy, rots_to_rpy, wrap_angle
 from .config import VoSimConfig
-from .trajectory import Kinematics, quats_to_rots_wxyz, rots_to_quats_wxyz
+from .trajectory import Kinematics
 
 
 def camera_poses_W(kin: Kinematics, T_BC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,7 +214,7 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     stream = VoStream(
         t_s=kin.t_s,
         p_VC=p_meas / cfg.scale_truth,
-        q_VC=rots_to_quats_wxyz(R_VC_meas),
+        q_VC=rots_to_quats_scipy(R_VC_meas),
         segment=np.zeros(n, dtype=int),
         t_arrival_s=kin.t_s + cfg.latency_s,
     )
@@ -229,7 +229,7 @@ def vo_body_poses_W(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
     lam = float(dataset.meta["scale_truth"])
     T_WV = np.asarray(dataset.meta["T_WV_truth"], dtype=float)
     T_CB = pose_inv(np.asarray(dataset.calib.T_BC, dtype=float))
-    R_VC = quats_to_rots_wxyz(dataset.vo.q_VC)
+    R_VC = quats_to_rots_scipy(dataset.vo.q_VC)
     R_WC = T_WV[:3, :3] @ R_VC
     p_WC = (lam * dataset.vo.p_VC) @ T_WV[:3, :3].T + T_WV[:3, 3]
     R_WB = R_WC @ T_CB[:3, :3]
@@ -248,7 +248,7 @@ def vo_alone_rmse(dataset: Dataset) -> dict[str, float]:
     idx = np.searchsorted(dataset.truth.t_s, t_vo[keep])
     idx = np.clip(idx, 0, len(dataset.truth.t_s) - 1)
     p_err = p_WB[keep] - dataset.truth.p_WB[idx]
-    rpy_true = rots_to_rpy(quats_to_rots_wxyz(dataset.truth.q_WB[idx]))
+    rpy_true = rots_to_rpy(quats_to_rots_scipy(dataset.truth.q_WB[idx]))
     rpy_err = wrap_angle(rots_to_rpy(R_WB[keep]) - rpy_true)
     rms_p = np.sqrt(np.mean(p_err**2, axis=0))
     rms_a = np.degrees(np.sqrt(np.mean(rpy_err**2, axis=0)))
