@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import ImuConfig
 from .errors import InputError
 
 
@@ -189,24 +190,13 @@ class CameraModel:
 
 
 @dataclass(frozen=True)
-class ImuNoise:
-    """Continuous-time IMU noise, Kalibr's names and units (DESIGN.md 3.1)."""
-
-    accelerometer_noise_density: float  # [m/s^2/sqrt(Hz)]
-    accelerometer_random_walk: float  # [m/s^3/sqrt(Hz)]
-    gyroscope_noise_density: float  # [rad/s/sqrt(Hz)]
-    gyroscope_random_walk: float  # [rad/s^2/sqrt(Hz)]
-    rate_hz: float = 200.0
-
-
-@dataclass(frozen=True)
 class Calibration:
     """Sensor extrinsics and intrinsics. ``T_BC``: camera in body; ``T_BR``: range sensor in body."""
 
     T_BC: np.ndarray = field(default_factory=lambda: np.eye(4))
     T_BR: np.ndarray | None = None
     camera: CameraModel | None = None
-    imu_noise: ImuNoise | None = None
+    imu_noise: ImuConfig | None = None  # the recording's IMU noise (Kalibr names), as the filter's config
     range_min_m: float = 0.2
     range_max_m: float = 6.0
     mag_inclination_rad: float | None = None

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from uavpose.dataset import (Calibration, CameraModel, Dataset, ImageStream, ImuNoise, ImuStream, MagStream,
+from uavpose.config import ImuConfig
+from uavpose.dataset import (Calibration, CameraModel, Dataset, ImageStream, ImuStream, MagStream,
                              RangeStream, Truth, VoStream)
 from uavpose.geometry import quat_exp, quat_mul, rot_to_quat
 
@@ -53,7 +54,7 @@ def make_dataset(seed: int = 0, n_imu: int = 400, frames: bool = False, t0_ns: i
     calib = Calibration(T_BC=T_BC, T_BR=T_BR,
                         camera=CameraModel(752, 480, 458.654, 457.296, 367.215, 248.375, "radtan",
                                            (-0.28, 0.07, 1.9e-4, 1.7e-05)),
-                        imu_noise=ImuNoise(2e-3, 3e-3, 1.6968e-4, 1.9393e-5, 200.0),
+                        imu_noise=ImuConfig(2e-3, 3e-3, 1.6968e-4, 1.9393e-5, 200.0),
                         range_min_m=0.2, range_max_m=6.0, mag_inclination_rad=1.1, mag_declination_rad=0.05)
     return Dataset(imu=imu, calib=calib, mag=mag, range=rng_s, vo=vo, images=images, truth=truth,
                    name=f"synthetic_{seed}", t0_ns=t0_ns, meta={"simulated": True})

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dataset import Dataset, ImuNoise
+from ..config import ImuConfig
+from ..dataset import Dataset
 from .asl_yaml import camera_fields, imu_fields, sensor_yaml, yfloat
 from .assemble import dataset_to_ns, simulated_streams
 from .png import encode_png_gray
@@ -39,7 +40,7 @@ def write_mav0(ds: Dataset, mav0: Path) -> None:
     present = ["imu"] + [n for n in ("mag", "range", "vo", "images", "truth") if getattr(ds, n) is not None]
     sim = simulated_streams(ds.meta, present)
     c = ds.calib
-    noise = c.imu_noise or ImuNoise(float("nan"), float("nan"), float("nan"), float("nan"))
+    noise = c.imu_noise or ImuConfig(float("nan"), float("nan"), float("nan"), float("nan"))
     _csv(mav0 / "imu0" / "data.csv", IMU_HEADER, s.imu["t_ns"], [s.imu["gyro_rad_s"], s.imu["acc_m_s2"]])
     imu_f = imu_fields(noise) if c.imu_noise is not None else {}
     (mav0 / "imu0" / "sensor.yaml").write_text(

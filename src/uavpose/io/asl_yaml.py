@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..dataset import CameraModel, ImuNoise
+from ..config import ImuConfig
+from ..dataset import CameraModel
 from ..errors import InputError
 
 _DISTORTION_NAMES = {"radial-tangential": "radtan", "radtan": "radtan", "plumb_bob": "radtan",
@@ -69,7 +70,7 @@ def number(d: dict, key: str, source: str, default: float | None = None) -> floa
     return v
 
 
-def imu_noise(d: dict, source: str, rate_key: str = "rate_hz") -> ImuNoise:
+def imu_noise(d: dict, source: str, rate_key: str = "rate_hz") -> ImuConfig:
     """The four Kalibr noise densities and the rate (DESIGN.md 3.1)."""
     keys = ("accelerometer_noise_density", "accelerometer_random_walk", "gyroscope_noise_density",
             "gyroscope_random_walk")
@@ -77,7 +78,7 @@ def imu_noise(d: dict, source: str, rate_key: str = "rate_hz") -> ImuNoise:
     for k, v in zip(keys, vals):
         if v <= 0:
             raise InputError(f"{source}: field {k!r} must be positive, got {v}")
-    return ImuNoise(*vals, rate_hz=number(d, rate_key, source, 200.0))
+    return ImuConfig(*vals, rate_hz=number(d, rate_key, source, 200.0))
 
 
 def camera_model(intrinsics: Any, resolution: Any, model: str, coeffs: Any, source: str,
@@ -157,7 +158,7 @@ def camera_fields(cam: CameraModel) -> dict[str, str]:
     }
 
 
-def imu_fields(noise: ImuNoise) -> dict[str, str]:
+def imu_fields(noise: ImuConfig) -> dict[str, str]:
     return {
         "rate_hz": yfloat(noise.rate_hz),
         "gyroscope_noise_density": yfloat(noise.gyroscope_noise_density) + "  # [ rad / s / sqrt(Hz) ]",

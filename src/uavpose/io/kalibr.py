@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dataset import Calibration, CameraModel, ImuNoise
+from ..config import ImuConfig
+from ..dataset import Calibration, CameraModel
 from ..errors import InputError
 from ..geometry import pose_inv
 from .asl_yaml import camera_model, imu_noise, load_yaml, matrix4, number, yfloat
@@ -47,7 +48,7 @@ def read_kalibr_camchain(path: str | Path, cam: str = "cam0") -> KalibrCamera:
     return KalibrCamera(model, pose_inv(T_cam_imu), number(c, "timeshift_cam_imu", src, 0.0))
 
 
-def read_kalibr_imu(path: str | Path, imu: str = "imu0") -> ImuNoise:
+def read_kalibr_imu(path: str | Path, imu: str = "imu0") -> ImuConfig:
     """IMU noise from a Kalibr IMU yaml (flat keys or an ``imu0:`` block); rate from ``update_rate``."""
     d = load_yaml(path)
     block = d[imu] if isinstance(d.get(imu), dict) else d
@@ -92,7 +93,7 @@ def write_kalibr_camchain(camera: CameraModel, T_BC: np.ndarray, path: str | Pat
     atomic_write_text(path, text + "\n")
 
 
-def write_kalibr_imu(noise: ImuNoise, path: str | Path, rostopic: str = "/imu0") -> None:
+def write_kalibr_imu(noise: ImuConfig, path: str | Path, rostopic: str = "/imu0") -> None:
     """A Kalibr input ``imu.yaml`` (flat keys, atomic)."""
     text = "\n".join([
         f"accelerometer_noise_density: {yfloat(noise.accelerometer_noise_density)}  # [m/s^2/sqrt(Hz)]",

@@ -11,14 +11,15 @@ import math
 
 import numpy as np
 
-from ..dataset import ImuNoise, ImuStream, MagStream, RangeStream
+from ..config import ImuConfig
+from ..dataset import ImuStream, MagStream, RangeStream
 from .config import ImuSimConfig, MagSimConfig, RangeSimConfig
 from .trajectory import Kinematics, specific_force_B
 
 
-def imu_noise_of(cfg: ImuSimConfig) -> ImuNoise:
+def imu_noise_of(cfg: ImuSimConfig) -> ImuConfig:
     """The continuous-time densities as the Dataset's calibration carries them."""
-    return ImuNoise(
+    return ImuConfig(
         accelerometer_noise_density=cfg.accelerometer_noise_density,
         accelerometer_random_walk=cfg.accelerometer_random_walk,
         gyroscope_noise_density=cfg.gyroscope_noise_density,
