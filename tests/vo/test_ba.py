@@ -51,7 +51,7 @@ def test_jacobian_matches_central_differences():
 def test_solvers_reduce_the_robust_cost(solver):
     prob, T_true, _ = _problem()
     x0 = ba.initial_vector(prob)
-    cost0 = ba._robust_cost(ba.residuals(x0, prob), 2.45)
+    cost0 = ba.robust_cost(ba.residuals(x0, prob), 2.45)
     if solver == "schur":
         T, p, chi2 = ba.solve_schur(prob, 2.45, 10)
     else:
@@ -67,9 +67,9 @@ def test_schur_reaches_the_optimum():
     prob, T_true, P_true = _problem()
     T, p, chi2 = ba.solve_schur(prob, 2.45, 15)
     truth = ba.BaProblem(T_true, prob.fixed, P_true, prob.cam, prob.pt, prob.xy, prob.inv_sigma, K)
-    cost_truth = ba._robust_cost(ba.residuals(ba.initial_vector(truth), truth), 2.45)
+    cost_truth = ba.robust_cost(ba.residuals(ba.initial_vector(truth), truth), 2.45)
     solved = ba.BaProblem(T, prob.fixed, p, prob.cam, prob.pt, prob.xy, prob.inv_sigma, K)
-    cost_solved = ba._robust_cost(ba.residuals(ba.initial_vector(solved), solved), 2.45)
+    cost_solved = ba.robust_cost(ba.residuals(ba.initial_vector(solved), solved), 2.45)
     assert cost_solved <= cost_truth * 1.001
     assert np.abs(T[2:, :3, 3] - T_true[2:, :3, 3]).max() < 0.02  # m, from 3 cm start errors
     assert (chi2[:20] > 5.991).all() and np.median(chi2[20:]) < 2.0
@@ -81,9 +81,9 @@ def test_schur_blocks_equal_the_dense_normal_equations():
     rng = np.random.default_rng(2)
     x = ba.initial_vector(prob) + rng.normal(0, 1e-3, len(ba.initial_vector(prob)))
     r = ba.residuals(x, prob)
-    w = ba._huber_weights(r, 2.45)
+    w = ba.huber_weights(r, 2.45)
     nf, n_pts = int((~prob.fixed).sum()), len(prob.p_W)
-    Hpp, Hll, Hpl, gp, gl = ba._normal_blocks(x, prob, r, w, ba._normal_groups(prob, nf))
+    Hpp, Hll, Hpl, gp, gl = ba.normal_blocks(x, prob, r, w, ba.normal_groups(prob, nf))
     J = ba.jacobian(x, prob).toarray()
     H = J.T @ (np.repeat(w, 2)[:, None] * J)
     g = J.T @ (np.repeat(w, 2) * r)

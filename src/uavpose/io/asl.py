@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import ImuConfig
 from ..dataset import Calibration, Dataset
 from ..errors import InputError
 from ..geometry import pose_inv
@@ -61,6 +62,24 @@ def read_asl(path: str | Path, images: bool = True, camchain: str | Path | None 
     mav0 = mav0_folder(path)
     s = NsStreams()
     sim: list[str] = []
+    T_B_imu, noise = _imu_calibration(mav0, imu_yaml, sim)
+    T_imu_B = pose_inv(T_B_imu)
+    s.imu = _imu_stream(mav0, imu_max_gap_s, require_imu, s.reports)
+    calib_kw: dict = {"imu_noise": noise, **_camera_calibration(mav0, camchain, T_imu_B, sim)}
+    if images and (mav0 / "cam0" / "data.csv").is_file():
+        s.images = _read_images(mav0 / "cam0", s.reports)
+    calib_kw.update(_read_other_streams(mav0, s, T_imu_B, sim))
+    body = _yaml_if(mav0 / "body.yaml")
+    name = str(body.get("name") or mav0.parent.name or "dataset")
+    meta = {"source": str(mav0), "format": "asl", "simulated": bool(sim), "simulated_streams": sorted(sim)}
+    firsts = s.first_stamps()
+    t0 = body.get("t0_ns")  # the writer's epoch, kept when it is not after the first stamp
+    t0 = int(t0) if isinstance(t0, int) and (not firsts or t0 <= min(firsts)) else None
+    return build_dataset(s, Calibration(**calib_kw), name, meta, t0_ns=t0, source=str(mav0))
+
+
+def _imu_calibration(mav0: Path, imu_yaml: str | Path | None, sim: list[str]) -> tuple[np.ndarray, ImuConfig | None]:
+    """``T_BS`` of imu0 and its noise (a Kalibr ``imu_yaml`` overrides ``sensor.yaml``'s)."""
     T_B_imu = np.eye(4)
     noise = None
     if (mav0 / "imu0" / "sensor.yaml").is_file():
@@ -73,28 +92,37 @@ def read_asl(path: str | Path, images: bool = True, camchain: str | Path | None 
         from .kalibr import read_kalibr_imu
 
         noise = read_kalibr_imu(imu_yaml)
-    T_imu_B = pose_inv(T_B_imu)
-    if (mav0 / "imu0" / "data.csv").is_file():
-        s.imu = _read_imu(mav0 / "imu0" / "data.csv", imu_max_gap_s, s.reports)
-    elif require_imu:
-        raise InputError(f"{mav0}: no imu0/data.csv (the IMU stream is required)")
-    else:
-        from .assemble import empty_imu
+    return T_B_imu, noise
 
-        s.imu = empty_imu()
-    calib_kw: dict = {"imu_noise": noise}
+
+def _imu_stream(mav0: Path, max_gap_s: float, required: bool, reports: dict) -> dict:
+    if (mav0 / "imu0" / "data.csv").is_file():
+        return _read_imu(mav0 / "imu0" / "data.csv", max_gap_s, reports)
+    if required:
+        raise InputError(f"{mav0}: no imu0/data.csv (the IMU stream is required)")
+    from .assemble import empty_imu
+
+    return empty_imu()
+
+
+def _camera_calibration(mav0: Path, camchain: str | Path | None, T_imu_B: np.ndarray, sim: list[str]) -> dict:
+    """``camera`` and ``T_BC`` from a Kalibr camchain, else from ``cam0/sensor.yaml`` (if any)."""
     cam_yaml = mav0 / "cam0" / "sensor.yaml"
     if camchain is not None:
         from .kalibr import read_kalibr_camchain
 
         kc = read_kalibr_camchain(camchain)
-        calib_kw.update(camera=kc.camera, T_BC=kc.T_BC)
-    elif cam_yaml.is_file():
+        return {"camera": kc.camera, "T_BC": kc.T_BC}
+    if cam_yaml.is_file():
         cam, T_BS = read_camera_yaml(cam_yaml)
-        calib_kw.update(camera=cam, T_BC=T_imu_B @ T_BS)
         _mark(load_yaml(cam_yaml), "images", sim)
-    if images and (mav0 / "cam0" / "data.csv").is_file():
-        s.images = _read_images(mav0 / "cam0", s.reports)
+        return {"camera": cam, "T_BC": T_imu_B @ T_BS}
+    return {}
+
+
+def _read_other_streams(mav0: Path, s: NsStreams, T_imu_B: np.ndarray, sim: list[str]) -> dict:
+    """mag0, range0, vo0 and ground truth into ``s``; the calibration fields they carry."""
+    calib_kw: dict = {}
     if (mav0 / "mag0").is_dir():
         s.mag, mag_yaml = _read_mag(mav0 / "mag0", s.reports)
         src = str(mav0 / "mag0" / "sensor.yaml")
@@ -117,14 +145,7 @@ def read_asl(path: str | Path, images: bool = True, camchain: str | Path | None 
     if gt.is_file():
         s.truth = _read_truth(gt, s.reports)
         _mark(_yaml_if(gt.parent / "sensor.yaml"), "truth", sim)
-    calib = Calibration(**calib_kw)
-    body = _yaml_if(mav0 / "body.yaml")
-    name = str(body.get("name") or mav0.parent.name or "dataset")
-    meta = {"source": str(mav0), "format": "asl", "simulated": bool(sim), "simulated_streams": sorted(sim)}
-    firsts = s.first_stamps()
-    t0 = body.get("t0_ns")  # the writer's epoch, kept when it is not after the first stamp
-    t0 = int(t0) if isinstance(t0, int) and (not firsts or t0 <= min(firsts)) else None
-    return build_dataset(s, calib, name, meta, t0_ns=t0, source=str(mav0))
+    return calib_kw
 
 
 def _yaml_if(path: Path) -> dict:

@@ -129,21 +129,28 @@ def solve(prob: BaProblem, huber: float, max_nfev: int, lsmr_maxiter: int = 40) 
     res = least_squares(residuals, x0, jac=jacobian, args=(prob,), loss="huber", f_scale=huber,
                         max_nfev=max_nfev, method="trf", tr_solver="lsmr", x_scale="jac",
                         tr_options={"maxiter": lsmr_maxiter})
-    R, t, pts, _ = _unpack(prob, res.x)
-    T = prob.T_CW.copy()
-    T[:, :3, :3] = R
-    T[:, :3, 3] = t
+    T, pts = _poses_and_points(prob, res.x)
     r = residuals(res.x, prob).reshape(-1, 2)
     return T, pts, np.sum(r * r, axis=1)
 
 
-def _huber_weights(r: np.ndarray, huber: float) -> np.ndarray:
+def _poses_and_points(prob: BaProblem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``T_CW`` of all cameras (the fixed ones unchanged) and the points of the vector ``x``."""
+    R, t, pts, _ = _unpack(prob, x)
+    T = prob.T_CW.copy()
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
+    return T, pts
+
+
+def huber_weights(r: np.ndarray, huber: float) -> np.ndarray:
     """IRLS weight per observation (both residuals of a pair share it) for the Huber loss."""
     e = np.sqrt(np.sum(r.reshape(-1, 2) ** 2, axis=1))
     return np.where(e <= huber, 1.0, huber / np.maximum(e, 1e-300))
 
 
-def _robust_cost(r: np.ndarray, huber: float) -> float:
+def robust_cost(r: np.ndarray, huber: float) -> float:
+    """Huber cost of the residual pairs (2 per observation): ``e^2`` up to ``huber``, then linear."""
     e2 = np.sum(r.reshape(-1, 2) ** 2, axis=1)
     e = np.sqrt(e2)
     return float(np.where(e <= huber, e2, 2 * huber * e - huber**2).sum())
@@ -159,44 +166,21 @@ def solve_schur(prob: BaProblem, huber: float, max_iterations: int) -> tuple[np.
     H_pl dense (6 n_free x 3 n_points; a window's cameras see most of its points)."""
     x = initial_vector(prob)
     nf = int((~prob.fixed).sum())
-    n_pts = len(prob.p_W)
     r = residuals(x, prob)
-    cost = _robust_cost(r, huber)
+    cost = robust_cost(r, huber)
     lam = 1e-4
-    groups = _normal_groups(prob, nf)
+    groups = normal_groups(prob, nf)
     for _ in range(max_iterations):
-        Hpp, Hll, Hpl, gp, gl = _normal_blocks(x, prob, r, _huber_weights(r, huber), groups)
-        dpp = Hpp[:, np.arange(6), np.arange(6)].copy()  # (nf,6) diagonal, for the damping
-        dll = Hll[:, np.arange(3), np.arange(3)].copy()  # (n_pts,3)
+        blocks = normal_blocks(x, prob, r, huber_weights(r, huber), groups)
         improved = False
         for _ in range(6):
-            Hll_d = Hll.copy()
-            Hll_d[:, np.arange(3), np.arange(3)] += lam * dll + 1e-12
-            try:
-                Hll_inv = np.linalg.inv(Hll_d)
-            except np.linalg.LinAlgError:
+            dx = damped_step(*blocks, lam)
+            if dx is None:  # singular at this damping
                 lam *= 10
                 continue
-            if nf:
-                # Y = H_pl H_ll^-1, S = H_pp - Y H_pl^T
-                Y = (Hpl.reshape(6 * nf, n_pts, 3).transpose(1, 0, 2) @ Hll_inv).transpose(1, 0, 2).reshape(6 * nf, -1)
-                S = -(Y @ Hpl.T)
-                for c in range(nf):
-                    S[6 * c:6 * c + 6, 6 * c:6 * c + 6] += Hpp[c] + np.diag(lam * dpp[c] + 1e-12)
-                rhs = -(gp - Y @ gl)
-                try:
-                    dp = np.linalg.solve(S, rhs)
-                except np.linalg.LinAlgError:
-                    lam *= 10
-                    continue
-                b = -gl - Hpl.T @ dp
-            else:
-                dp = np.zeros(0)
-                b = -gl
-            dl = (Hll_inv @ b.reshape(n_pts, 3, 1)).ravel()
-            x_new = x + np.concatenate([dp, dl])
+            x_new = x + dx
             r_new = residuals(x_new, prob)
-            cost_new = _robust_cost(r_new, huber)
+            cost_new = robust_cost(r_new, huber)
             if cost_new < cost:
                 small = cost - cost_new < 1e-4 * cost
                 x, r, cost = x_new, r_new, cost_new
@@ -206,12 +190,41 @@ def solve_schur(prob: BaProblem, huber: float, max_iterations: int) -> tuple[np.
             lam *= 10
         if not improved or small:
             break
-    R, t, pts, _ = _unpack(prob, x)
-    T = prob.T_CW.copy()
-    T[:, :3, :3] = R
-    T[:, :3, 3] = t
+    T, pts = _poses_and_points(prob, x)
     rr = r.reshape(-1, 2)
     return T, pts, np.sum(rr * rr, axis=1)
+
+
+def damped_step(Hpp: np.ndarray, Hll: np.ndarray, Hpl: np.ndarray, gp: np.ndarray, gl: np.ndarray,
+                lam: float) -> np.ndarray | None:
+    """The Levenberg-Marquardt step ``[dp, dl]`` of the blocks of :func:`normal_blocks`, damped by
+    ``lam`` times each diagonal, the points eliminated (Schur complement); None when singular."""
+    nf, n_pts = len(Hpp), len(Hll)
+    dpp = Hpp[:, np.arange(6), np.arange(6)].copy()  # (nf,6) diagonal, for the damping
+    dll = Hll[:, np.arange(3), np.arange(3)].copy()  # (n_pts,3)
+    Hll_d = Hll.copy()
+    Hll_d[:, np.arange(3), np.arange(3)] += lam * dll + 1e-12
+    try:
+        Hll_inv = np.linalg.inv(Hll_d)
+    except np.linalg.LinAlgError:
+        return None
+    if nf:
+        # Y = H_pl H_ll^-1, S = H_pp - Y H_pl^T
+        Y = (Hpl.reshape(6 * nf, n_pts, 3).transpose(1, 0, 2) @ Hll_inv).transpose(1, 0, 2).reshape(6 * nf, -1)
+        S = -(Y @ Hpl.T)
+        for c in range(nf):
+            S[6 * c:6 * c + 6, 6 * c:6 * c + 6] += Hpp[c] + np.diag(lam * dpp[c] + 1e-12)
+        rhs = -(gp - Y @ gl)
+        try:
+            dp = np.linalg.solve(S, rhs)
+        except np.linalg.LinAlgError:
+            return None
+        b = -gl - Hpl.T @ dp
+    else:
+        dp = np.zeros(0)
+        b = -gl
+    dl = (Hll_inv @ b.reshape(n_pts, 3, 1)).ravel()
+    return np.concatenate([dp, dl])
 
 
 class _GroupSum:
@@ -233,18 +246,18 @@ class _GroupSum:
         return out
 
 
-def _normal_groups(prob: BaProblem, nf: int) -> tuple[np.ndarray, _GroupSum, _GroupSum, _GroupSum]:
-    """(free observations, sums by point, by free camera, by (free camera, point)) for ``_normal_blocks``."""
+def normal_groups(prob: BaProblem, nf: int) -> tuple[np.ndarray, _GroupSum, _GroupSum, _GroupSum]:
+    """(free observations, sums by point, by free camera, by (free camera, point)) for ``normal_blocks``."""
     n_pts = len(prob.p_W)
     fidx = prob.free_index()[prob.cam]
     f = np.flatnonzero(fidx >= 0)
     return f, _GroupSum(prob.pt, n_pts), _GroupSum(fidx[f], nf), _GroupSum(fidx[f] * n_pts + prob.pt[f], nf * n_pts)
 
 
-def _normal_blocks(x: np.ndarray, prob: BaProblem, r: np.ndarray, w: np.ndarray, groups) -> tuple:
+def normal_blocks(x: np.ndarray, prob: BaProblem, r: np.ndarray, w: np.ndarray, groups) -> tuple:
     """Blocks of J^T W J and J^T W r: H_pp (nf,6,6), H_ll (n_pts,3,3), H_pl (6 nf, 3 n_pts) dense,
     g_p (6 nf,), g_l (3 n_pts,). ``w`` is the IRLS weight per observation; ``groups`` from
-    ``_normal_groups``."""
+    ``normal_groups``."""
     f, by_pt, by_cam, by_pair = groups
     nf, n_pts = by_cam.n, by_pt.n
     Jpt, Jc, _ = jacobian_blocks(x, prob)
