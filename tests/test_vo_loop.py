@@ -56,7 +56,7 @@ def test_world_tiles_and_keeps_the_takeoff_clear(short):
 
 
 def test_tiled_ground_repeats_every_extent_and_samples_bilinearly():
-    from uavpose.sim.render import _sample_wrapped, default_camera, make_world, render_frame
+    from uavpose.sim.render import default_camera, make_world, render_frame, sample_texture
 
     rng = np.random.default_rng(0)
     for n in (64, 48):  # power of two (bit mask) and not
@@ -69,7 +69,7 @@ def test_tiled_ground_repeats_every_extent_and_samples_bilinearly():
             return tex[b % n, a % n]
 
         ref = (t(x0, y0) * (1 - fx) + t(x0 + 1, y0) * fx) * (1 - fy) + (t(x0, y0 + 1) * (1 - fx) + t(x0 + 1, y0 + 1) * fx) * fy
-        assert np.abs(_sample_wrapped(tex, x, y) - ref).max() < 1e-5
+        assert np.abs(sample_texture(tex, x, y, wrap=True) - ref).max() < 1e-5
     world = make_world(2, extent_m=8.0, texels=256, n_rects=300, n_boxes=0, wrap=True)
     T = np.array([[0.0, 0, 1, 3.0], [-1, 0, 0, 2.0], [0, -1, 0, 1.5], [0, 0, 0, 1]])
     T[:3, :3] = T[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.6), np.sin(0.6)], [0, -np.sin(0.6), np.cos(0.6)]])

@@ -63,6 +63,11 @@ def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + 0.5 * k + c * (k @ k)
 
 
+def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle [deg] of the rotation ``R_aᵀ R_b`` between two rotations, from its trace, in [0, 180]."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(R_a.T @ R_b) - 1) / 2, -1.0, 1.0))))
+
+
 # ---------------------------------------------------------------- quaternions [w, x, y, z]
 
 

@@ -45,3 +45,30 @@ def _pack_code(t: str) -> str:
         base, n = t[:-1].split("[")
         return _FMT[base] * int(n)
     return _FMT[t]
+
+
+# ------------------------------------------------------------------ a PX4 recording to write
+
+T0_US = 1_000_000
+SC_FIELDS = [("uint64_t", "timestamp"), ("float[3]", "gyro_rad"), ("uint32_t", "accelerometer_timestamp_relative"),
+             ("float[3]", "accelerometer_m_s2")]
+
+
+def px4_topics(n=400, bad_row=None):
+    """PX4 topics of a seeded flight at rest for :func:`write_ulog`: (topics, gyro, acc); ``bad_row``
+    gets a NaN gyro value."""
+    rng = np.random.default_rng(0)
+    gyro = rng.normal(0, 0.1, (n, 3)).astype(np.float32)
+    acc = (np.array([0.0, 0.0, -9.81]) + rng.normal(0, 0.1, (n, 3))).astype(np.float32)
+    if bad_row is not None:
+        gyro[bad_row, 1] = np.nan
+    sc = (SC_FIELDS, [(T0_US + 5000 * i, gyro[i], 0, acc[i]) for i in range(n)])
+    mag = ([("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[3]", "magnetometer_ga")],
+           [(T0_US + 20000 * i + 10, T0_US + 20000 * i, np.array([0.2, 0.05, 0.4])) for i in range(n // 4)])
+    dist = ([("uint64_t", "timestamp"), ("float", "min_distance"), ("float", "max_distance"), ("float", "current_distance"),
+             ("int8_t", "signal_quality"), ("uint8_t", "orientation")],
+            [(T0_US + 50000 * i, 0.2, 6.0, 1.0 + 0.125 * i, 0 if i == 3 else 100, 25) for i in range(n // 10)])
+    q = np.array([np.cos(0.25), 0.0, 0.0, np.sin(0.25)])  # 0.5 rad yaw about NED's down axis
+    vo = ([("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[3]", "position"), ("float[4]", "q")],
+          [(T0_US + 40000 * i + 30000, T0_US + 40000 * i, np.array([0.5 * i, 0.0, -1.0]), q) for i in range(n // 8)])
+    return {"sensor_combined": sc, "vehicle_magnetometer": mag, "distance_sensor": dist, "vehicle_visual_odometry": vo}, gyro, acc

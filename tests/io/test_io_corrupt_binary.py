@@ -11,8 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from io_helpers import make_dataset
-from io_ulog_writer import write_ulog
-from test_io_ulog import _topics
+from io_ulog_writer import px4_topics, write_ulog
 from uavpose.errors import UavposeError
 from uavpose.io.rosbag import read_bag
 from uavpose.io.rosbag_write import write_bag
@@ -28,7 +27,7 @@ def originals():
     bag1 = write_bag(ds, d / "r1.bag", version=1)
     bag2 = write_bag(ds, d / "r2", version=2, storage="sqlite3")
     ulg = d / "a.ulg"
-    write_ulog(ulg, _topics(200)[0])
+    write_ulog(ulg, px4_topics(200)[0])
     yield {"bag1": Path(bag1), "bag2": Path(bag2), "ulog": ulg}
     shutil.rmtree(d, ignore_errors=True)
 

@@ -7,36 +7,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from io_ulog_writer import write_ulog
+from io_ulog_writer import T0_US, px4_topics, write_ulog
 from uavpose.errors import InputError
 from uavpose.geometry import quat_to_rot
 from uavpose.io.ulog import read_ulog, ulog_streams
 
-T0_US = 1_000_000
-SC_FIELDS = [("uint64_t", "timestamp"), ("float[3]", "gyro_rad"), ("uint32_t", "accelerometer_timestamp_relative"),
-             ("float[3]", "accelerometer_m_s2")]
-
-
-def _topics(n=400, bad_row=None):
-    rng = np.random.default_rng(0)
-    gyro = rng.normal(0, 0.1, (n, 3)).astype(np.float32)
-    acc = (np.array([0.0, 0.0, -9.81]) + rng.normal(0, 0.1, (n, 3))).astype(np.float32)
-    if bad_row is not None:
-        gyro[bad_row, 1] = np.nan
-    sc = (SC_FIELDS, [(T0_US + 5000 * i, gyro[i], 0, acc[i]) for i in range(n)])
-    mag = ([("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[3]", "magnetometer_ga")],
-           [(T0_US + 20000 * i + 10, T0_US + 20000 * i, np.array([0.2, 0.05, 0.4])) for i in range(n // 4)])
-    dist = ([("uint64_t", "timestamp"), ("float", "min_distance"), ("float", "max_distance"), ("float", "current_distance"),
-             ("int8_t", "signal_quality"), ("uint8_t", "orientation")],
-            [(T0_US + 50000 * i, 0.2, 6.0, 1.0 + 0.125 * i, 0 if i == 3 else 100, 25) for i in range(n // 10)])
-    q = np.array([np.cos(0.25), 0.0, 0.0, np.sin(0.25)])  # 0.5 rad yaw about NED's down axis
-    vo = ([("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[3]", "position"), ("float[4]", "q")],
-          [(T0_US + 40000 * i + 30000, T0_US + 40000 * i, np.array([0.5 * i, 0.0, -1.0]), q) for i in range(n // 8)])
-    return {"sensor_combined": sc, "vehicle_magnetometer": mag, "distance_sensor": dist, "vehicle_visual_odometry": vo}, gyro, acc
-
 
 def test_read_written_ulog(tmp_path):
-    topics, gyro, acc = _topics()
+    topics, gyro, acc = px4_topics()
     write_ulog(tmp_path / "a.ulg", topics)
     ds = read_ulog(tmp_path / "a.ulg")
     assert ds.t0_ns == T0_US * 1000 and len(ds.imu) == 400
@@ -59,14 +37,14 @@ def test_read_written_ulog(tmp_path):
 
 
 def test_nan_sample_dropped_and_counted(tmp_path):
-    topics, _, _ = _topics(bad_row=7)
+    topics, _, _ = px4_topics(bad_row=7)
     write_ulog(tmp_path / "a.ulg", topics)
     rep = read_ulog(tmp_path / "a.ulg").meta["read_report"]["sensor_combined"]
     assert (rep["rows"], rep["used"], rep["malformed"]) == (400, 399, 1) and "sample 8" in rep["first_problem"]
 
 
 def test_missing_imu_and_bad_files(tmp_path):
-    topics, _, _ = _topics()
+    topics, _, _ = px4_topics()
     del topics["sensor_combined"]
     write_ulog(tmp_path / "a.ulg", topics)
     with pytest.raises(InputError, match="a.ulg: no sensor_combined topic"):
@@ -79,7 +57,7 @@ def test_missing_imu_and_bad_files(tmp_path):
 
 
 def test_truncated_ulog_still_reads_or_fails_cleanly(tmp_path):
-    topics, _, _ = _topics()
+    topics, _, _ = px4_topics()
     write_ulog(tmp_path / "a.ulg", topics)
     data = (tmp_path / "a.ulg").read_bytes()
     (tmp_path / "t.ulg").write_bytes(data[: int(len(data) * 0.7)])

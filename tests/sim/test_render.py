@@ -5,7 +5,7 @@ import pytest
 
 from uavpose.errors import InputError
 from uavpose.geometry import make_pose
-from uavpose.sim.render import World, _sample, default_camera, make_world, render_frame
+from uavpose.sim.render import World, default_camera, make_world, render_frame, sample_texture
 
 CAM = default_camera()
 DOWN = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # C z = W -z, C x = W x
@@ -35,8 +35,8 @@ def test_ground_point_lands_where_the_pinhole_projects_it(world):
     for u, v in [(100, 80), (367, 248), (700, 400)]:
         x = 1.0 + h * (u - CAM.cx) / CAM.fx
         y = 2.0 - h * (v - CAM.cy) / CAM.fy
-        ref = 255 * _sample(world.texture, np.array([(x + world.extent_m / 2) * k], np.float32),
-                            np.array([(y + world.extent_m / 2) * k], np.float32))[0]
+        ref = 255 * sample_texture(world.texture, np.array([(x + world.extent_m / 2) * k], np.float32),
+                                    np.array([(y + world.extent_m / 2) * k], np.float32))[0]
         assert abs(img[v, u] - ref) <= 1.0
 
 

@@ -13,7 +13,7 @@ from uavpose.geometry import pose_inv, quats_to_rots_scipy
 from uavpose.sim.config import TRACK_LENGTH_M, VoSimConfig, noise_free
 from uavpose.sim.scenarios import default_config, simulate
 from uavpose.sim.trajectory import Kinematics
-from uavpose.sim.vo_emulator import _along_track_markov, _slow_error_ms_W, _slow_error_over_path, vo_alone_rmse, vo_body_poses_W
+from uavpose.sim.vo_emulator import along_track_markov, slow_error_ms_W, slow_error_over_path, vo_alone_rmse, vo_body_poses_W
 
 PAPER_ORB_SLAM = {"x_m": 0.473, "y_m": 1.167, "roll_deg": 2.943, "pitch_deg": 3.799, "yaw_deg": 3.384}
 
@@ -101,14 +101,14 @@ class TestErrorModel:
         t = np.linspace(0.0, 10.0, 251)
         x = np.where(t < 5.0, 0.0, t - 5.0)  # 5 s hovering, then 5 m along x
         p = np.column_stack([x, np.zeros_like(t), np.zeros_like(t)])
-        e = _slow_error_over_path(p, np.array([1.0, 1.0, 1.0]), 30.0, rng)
+        e = slow_error_over_path(p, np.array([1.0, 1.0, 1.0]), 30.0, rng)
         hover = t < 5.0
         np.testing.assert_array_equal(e[hover], 0.0)  # no travel, no drift
         assert np.abs(e[~hover]).max() > 1e-3
         # the same path flown twice as fast gives the same error at the same distance
         t2 = np.linspace(0.0, 10.0, 251)
         p2 = np.column_stack([np.where(t2 < 5.0, 0.0, np.minimum(2.0 * (t2 - 5.0), 5.0)), 0 * t2, 0 * t2])
-        e2 = _slow_error_over_path(p2, np.array([1.0, 1.0, 1.0]), 30.0, np.random.default_rng(1))
+        e2 = slow_error_over_path(p2, np.array([1.0, 1.0, 1.0]), 30.0, np.random.default_rng(1))
         np.testing.assert_allclose(e2[-1], e[-1], atol=1e-9)
 
     def test_latency(self, paper0):
@@ -163,12 +163,12 @@ class TestMapFrame:
         p = np.column_stack([x, np.zeros(n), np.zeros(n)])
         turned = Rotation.from_rotvec([0.0, np.pi / 2, 0.0]).as_matrix()  # z_C -> x_V
         R_VC = np.stack([np.eye(3)] * 201 + [turned] * 200)
-        e = _slow_error_over_path(p, np.array([0.0, 0.0, 1.0]), 30.0, np.random.default_rng(3), R_VC)
+        e = slow_error_over_path(p, np.array([0.0, 0.0, 1.0]), 30.0, np.random.default_rng(3), R_VC)
         np.testing.assert_array_equal(e[:201, :2], 0.0)  # driven along z_C = z_V before the turn
         assert np.abs(e[:201, 2]).max() > 0.1
         np.testing.assert_allclose(e[201:], np.broadcast_to(e[200], (200, 3)), atol=1e-12)  # no travel: the map's error holds
         p2 = np.column_stack([np.linspace(0.0, 60.0, n), np.zeros(n), np.zeros(n)])
-        e2 = _slow_error_over_path(p2, np.array([0.0, 0.0, 1.0]), 30.0, np.random.default_rng(3), np.stack([turned] * n))
+        e2 = slow_error_over_path(p2, np.array([0.0, 0.0, 1.0]), 30.0, np.random.default_rng(3), np.stack([turned] * n))
         np.testing.assert_allclose(e2[:, 1:], 0.0, atol=1e-15)  # the camera turned first: along x_V only
         assert np.abs(e2[:, 0]).max() > 0.1
 
@@ -179,19 +179,19 @@ class TestMapFrame:
             R_VC, p_VC_m = _true_T_VC(d)
             R_WV = np.asarray(d.meta["T_WV_truth"])[:3, :3]
             err_W = (d.vo.p_VC * 18.265 - p_VC_m) @ R_WV.T
-            want = np.sqrt(_slow_error_ms_W(p_VC_m, R_VC, R_WV, np.asarray(vo.pos_slow_map_C_m), vo.pos_slow_length_m))
+            want = np.sqrt(slow_error_ms_W(p_VC_m, R_VC, R_WV, np.asarray(vo.pos_slow_map_C_m), vo.pos_slow_length_m))
             got = np.sqrt(np.mean(err_W**2, axis=0))
             assert np.all(np.abs(got / want - 1.0) <= vo.typical_tolerance + 1e-9), (seed, got, want)
 
     def test_expected_level_matches_free_draws(self):
-        """_slow_error_ms_W is the mean square of the process it describes (200 free draws)."""
+        """slow_error_ms_W is the mean square of the process it describes (200 free draws)."""
         d = simulate("paper-outdoor", 0, noise_free(self.cfg))
         R_VC, p_VC_m = _true_T_VC(d)
         R_WV = np.asarray(d.meta["T_WV_truth"])[:3, :3]
         sigma = np.array([0.5, 0.2, 1.0])
-        ms = np.mean([np.mean((_slow_error_over_path(p_VC_m, sigma, 30.0, np.random.default_rng(k), R_VC) @ R_WV.T) ** 2, axis=0)
+        ms = np.mean([np.mean((slow_error_over_path(p_VC_m, sigma, 30.0, np.random.default_rng(k), R_VC) @ R_WV.T) ** 2, axis=0)
                       for k in range(200)], axis=0)
-        np.testing.assert_allclose(ms, _slow_error_ms_W(p_VC_m, R_VC, R_WV, sigma, 30.0), rtol=0.15)
+        np.testing.assert_allclose(ms, slow_error_ms_W(p_VC_m, R_VC, R_WV, sigma, 30.0), rtol=0.15)
 
     def test_vo_alone_matches_the_papers_row_over_10_seeds(self):
         """As the map demo simulates it: the smooth along-track error too."""
@@ -227,7 +227,7 @@ class TestSmoothAlongTrack:
         p = np.column_stack([np.zeros(n), np.where(climb, 0.0, 1.5 * (t - 5.0)), np.minimum(t, 5.0) * 0.6])  # up, then north
         yaw = np.radians(25.0)
         R_WV = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix()
-        e_V = _along_track_markov(_path_kinematics(p, dt), R_WV, self.vo, np.random.default_rng(5))
+        e_V = along_track_markov(_path_kinematics(p, dt), R_WV, self.vo, np.random.default_rng(5))
         e_W = e_V @ R_WV.T
         np.testing.assert_array_equal(e_W[climb], 0.0)  # the take-off's motion is across the optical axis
         np.testing.assert_allclose(e_W[:, [0, 2]], 0.0, atol=1e-12)  # all of it along north, the track
@@ -239,7 +239,7 @@ class TestSmoothAlongTrack:
         dt, n = 0.04, 12001  # 720 m at 1.5 m/s, 55 correlation lengths
         p = np.column_stack([1.5 * np.arange(n) * dt, np.zeros(n), np.zeros(n)])
         kin = _path_kinematics(p, dt)
-        draws = np.array([_along_track_markov(kin, np.eye(3), self.vo, np.random.default_rng(k))[:, 0] for k in range(40)])
+        draws = np.array([along_track_markov(kin, np.eye(3), self.vo, np.random.default_rng(k))[:, 0] for k in range(40)])
         tail = draws[:, n // 4:]  # past the start from zero
         assert np.sqrt(np.mean(tail**2)) == pytest.approx(0.78, rel=0.1)
         lag = int(round(TRACK_LENGTH_M / (1.5 * dt)))  # one length: a critically damped process keeps 2/e

@@ -5,7 +5,7 @@ import numpy as np
 from uavpose.sim.render import default_camera, make_world, render_frame
 from uavpose.vo.camera import Camera
 from uavpose.vo.config import VoConfig
-from uavpose.vo.features import OrbExtractor, _spread, hamming
+from uavpose.vo.features import OrbExtractor, hamming, spread_over_grid
 
 from .vo_helpers import camera_path
 
@@ -24,7 +24,7 @@ def test_spread_keeps_one_per_cell_first():
     lone = np.array([[100.0, 100.0], [200.0, 50.0]])  # two other cells, weak
     pts = np.vstack([cluster, lone])
     score = np.r_[np.full(200, 100.0), 1.0, 1.0]
-    keep = _spread(pts, score, 30, 5)
+    keep = spread_over_grid(pts, score, 30, 5)
     assert {200, 201} <= set(keep.tolist()) and len(keep) == 5
 
 
@@ -54,7 +54,7 @@ def test_strong_threshold_first_gives_the_same_features():
                        np.random.default_rng(0))
     ex = OrbExtractor(Camera.from_model(cam), VoConfig())
     a = ex.extract(img)  # the low threshold on every level
-    assert ex._strong_first[:2].all()
+    assert ex.strong_first_levels[:2].all()
     b = ex.extract(img)  # the strong threshold first where it filled the cells
     for k in ("uv", "xy", "octave", "response", "desc"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from uavpose.geometry import make_pose, rpy_to_rot
+from uavpose.geometry import make_pose, rotation_angle_deg, rpy_to_rot
 from uavpose.sim.render import default_camera, make_world, render_frame
 from uavpose.vo.camera import Camera
 from uavpose.vo.config import VoConfig
 from uavpose.vo.features import OrbExtractor
-from uavpose.vo.init import _rotation_angle_deg, two_view
+from uavpose.vo.init import two_view
 
 from .vo_helpers import camera_path
 
@@ -40,7 +40,7 @@ def test_recovers_relative_pose():
             done += 1
             T21 = np.linalg.inv(T1) @ T0
             t_true = T21[:3, 3] / np.linalg.norm(T21[:3, 3])
-            assert _rotation_angle_deg(res.T21[:3, :3], T21[:3, :3]) < 0.5
+            assert rotation_angle_deg(res.T21[:3, :3], T21[:3, :3]) < 0.5
             assert np.degrees(np.arccos(np.clip(t_true @ res.T21[:3, 3], -1, 1))) < 3.0
             assert len(res.idx1) >= CFG.init_min_triangulated and res.parallax_deg >= CFG.init_min_parallax_deg
             assert (res.p_C1[:, 2] > 0).all()

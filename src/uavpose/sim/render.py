@@ -88,7 +88,7 @@ def make_world(seed: int, extent_m: float = 60.0, texels: int = 2048, n_rects: i
     return World(np.ascontiguousarray(tex, np.float32), float(extent_m), boxes, wrap=bool(wrap))
 
 
-def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray, wrap: bool = False) -> np.ndarray:
+def sample_texture(tex: np.ndarray, x: np.ndarray, y: np.ndarray, wrap: bool = False) -> np.ndarray:
     """Bilinear lookup at texel coordinates (x, y), clamped at the border (``wrap``: periodic)."""
     n = tex.shape[0]
     if wrap:
@@ -217,7 +217,7 @@ def _ground(T_WC: np.ndarray, camera: CameraModel, world: World) -> tuple[np.nda
     yu, yv = axis(1)
     x = (xu + xv) * (t * np.float32(k)) + np.float32((c[0] + half) * k)
     y = (yu + yv) * (t * np.float32(k)) + np.float32((c[1] + half) * k)
-    img = np.where(hit, _sample(world.texture, x, y, world.wrap), np.float32(world.sky)).ravel()
+    img = np.where(hit, sample_texture(world.texture, x, y, world.wrap), np.float32(world.sky)).ravel()
     depth = np.where(hit, t, np.float32(np.inf)).ravel()
     return img, depth
 
@@ -292,6 +292,6 @@ def _draw_face(world: World, box: np.ndarray, bi: int, a: int, plane: float, T_W
     k = np.float32(world.texture.shape[0] / world.extent_m)
     n2 = np.float32(world.texture.shape[0] - 2)
     off = np.float32(5.0 + 3.7 * bi + 11.0 * a)
-    g = _sample(world.texture, ((p1[hit] + off) * k) % n2, ((p2[hit] + off) * k) % n2)
+    g = sample_texture(world.texture, ((p1[hit] + off) * k) % n2, ((p2[hit] + off) * k) % n2)
     img2[hit] = g * np.float32((0.85, 0.7, 1.0)[a])
     dep2[hit] = t[hit]

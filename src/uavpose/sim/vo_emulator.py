@@ -53,8 +53,8 @@ def _path_grid(p: np.ndarray, length_m: float) -> tuple[np.ndarray, float, float
     return s, step, r, math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
 
 
-def _slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator,
-                          R_VC: np.ndarray | None = None) -> np.ndarray:
+def slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator,
+                         R_VC: np.ndarray | None = None) -> np.ndarray:
     """The slow error at each pose of the path ``p`` (N, 3): a second-order Gauss-Markov process
     in the distance travelled (correlation length ``length_m``), not in time. A VO drifts as it
     moves and holds still when the camera does (drift is quoted per metre of path, as KITTI's
@@ -88,8 +88,8 @@ def _fix_rms(x: np.ndarray, target: np.ndarray) -> np.ndarray:
     return x * gain
 
 
-def _slow_error_ms_W(p: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, sigma: np.ndarray, length_m: float) -> np.ndarray:
-    """Expected mean square per axis of W, over the poses, of :func:`_slow_error_over_path` on
+def slow_error_ms_W(p: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, sigma: np.ndarray, length_m: float) -> np.ndarray:
+    """Expected mean square per axis of W, over the poses, of :func:`slow_error_over_path` on
     this path (no draw: its covariance carried along the same grid)."""
     s, step, r, b = _path_grid(p, length_m)
     n = len(p)
@@ -130,7 +130,7 @@ def _along_track_error(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig) -> n
     return (u * gain[:, None]) @ R_WV  # R_WV^T (u gain), row-wise
 
 
-def _along_track_markov(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig, rng: np.random.Generator) -> np.ndarray:
+def along_track_markov(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig, rng: np.random.Generator) -> np.ndarray:
     """The along-track error in V (N, 3) when ``pos_track_length_m`` > 0: a second-order
     Gauss-Markov process in the HORIZONTAL distance travelled (correlation length
     ``pos_track_length_m``, stationary level ``pos_track_white_m``), driven along the horizontal
@@ -144,7 +144,7 @@ def _along_track_markov(kin: Kinematics, R_WV: np.ndarray, cfg: VoSimConfig, rng
     p_h = kin.p_W.copy()
     p_h[:, 2] = 0.0
     sigma = np.array([cfg.pos_track_white_m, 0.0, 0.0])  # along u only
-    return _slow_error_over_path(p_h, sigma, cfg.pos_track_length_m, rng, R_V_drive)
+    return slow_error_over_path(p_h, sigma, cfg.pos_track_length_m, rng, R_V_drive)
 
 
 def _typical_map_errors(p_VC: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, n: int, dt: float, cfg: VoSimConfig,
@@ -154,12 +154,12 @@ def _typical_map_errors(p_VC: np.ndarray, R_VC: np.ndarray, R_WV: np.ndarray, n:
     ``typical_tolerance`` of its expected value on this path, the closest of
     ``typical_max_draws`` otherwise (``typical_flight``; False: one free draw)."""
     sigma = np.asarray(cfg.pos_slow_map_C_m, dtype=float)
-    want = np.concatenate([np.sqrt(_slow_error_ms_W(p_VC, R_VC, R_WV, sigma, cfg.pos_slow_length_m)),
+    want = np.concatenate([np.sqrt(slow_error_ms_W(p_VC, R_VC, R_WV, sigma, cfg.pos_slow_length_m)),
                            [cfg.log_scale_drift_sqrt_s * math.sqrt((n - 1) * dt / 2.0)]])  # the walk's expected RMS
     best = None
     for _ in range(cfg.typical_max_draws if cfg.typical_flight else 1):
         log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), sub)[:, 0]
-        slow_V = _slow_error_over_path(p_VC, sigma, cfg.pos_slow_length_m, sub, R_VC)
+        slow_V = slow_error_over_path(p_VC, sigma, cfg.pos_slow_length_m, sub, R_VC)
         got = np.concatenate([np.sqrt(np.mean((slow_V @ R_WV.T) ** 2, axis=0)), [np.sqrt(np.mean(log_scale**2))]])
         off = float(np.max(np.abs(np.divide(got, want, out=np.ones_like(got), where=want > 0.0) - 1.0)))
         if best is None or off < best[0]:
@@ -187,7 +187,7 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     elif cfg.slow_error_frame == "camera":
         log_scale = _random_walk(n, dt, np.array([cfg.log_scale_drift_sqrt_s]), rng)[:, 0]
         pos_drift = _random_walk(n, dt, np.full(3, cfg.pos_drift_V_m_sqrt_s), rng)
-        pos_slow_C = _slow_error_over_path(p_VC, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_length_m, rng)
+        pos_slow_C = slow_error_over_path(p_VC, np.asarray(cfg.pos_slow_C_m), cfg.pos_slow_length_m, rng)
         if cfg.per_flight_rms:  # the flight's own error level is the configured one; only its shape is random
             pos_slow_C = _fix_rms(pos_slow_C, np.asarray(cfg.pos_slow_C_m))
             span_s = (n - 1) * dt
@@ -197,7 +197,7 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
         raise ConfigError(f"sim.vo.slow_error_frame: expected 'camera' or 'map', got {cfg.slow_error_frame!r}")
     pos_white_C = np.asarray(cfg.pos_white_C_m) * rng.standard_normal((n, 3))
     if cfg.pos_track_length_m > 0.0:
-        pos_track_V = _along_track_markov(kin, R_WV, cfg, np.random.default_rng(rng.integers(2**63)))
+        pos_track_V = along_track_markov(kin, R_WV, cfg, np.random.default_rng(rng.integers(2**63)))
     else:
         pos_track_V = _along_track_error(kin, R_WV, cfg) * rng.standard_normal(n)[:, None]
     # V is the camera frame of the first pose: that pose is exact (ORB-SLAM outputs the identity).

@@ -55,7 +55,7 @@ def _level_budgets(cfg: VoConfig) -> np.ndarray:
     return np.maximum(n, 0)
 
 
-def _spread(pts: np.ndarray, score: np.ndarray, cell: int, budget: int) -> np.ndarray:
+def spread_over_grid(pts: np.ndarray, score: np.ndarray, cell: int, budget: int) -> np.ndarray:
     """Indices of up to ``budget`` points: the best of every grid cell first, then the strongest rest.
 
     Ties in score go to the lower index. The best of each cell is its first point in score order,
@@ -91,6 +91,11 @@ class OrbExtractor:
         # per level: did the strong corners fill the budget's cells on the last frame (speed only)
         self._strong_first = np.zeros(cfg.n_levels, bool)
 
+    @property
+    def strong_first_levels(self) -> np.ndarray:
+        """Per level: will the next frame try the strong FAST threshold first (a copy)."""
+        return self._strong_first.copy()
+
     def _corners(self, level: np.ndarray, fast) -> tuple[np.ndarray, np.ndarray]:
         """FAST corners inside the border: (pixel (n,2) float32, score (n,) float32), raster order."""
         found = fast.detect(level)
@@ -113,7 +118,7 @@ class OrbExtractor:
         The corners at the strong threshold are exactly those of the low threshold with a score at
         least as high (the FAST score does not depend on the threshold, and non-maximum suppression
         only compares a corner with stronger ones). So when they fill at least ``budget`` cells, every
-        pick of ``_spread`` (the best corner of the ``budget`` strongest cells) is among them, in the
+        pick of ``spread_over_grid`` (the best corner of the ``budget`` strongest cells) is among them, in the
         same order: the low-threshold pass is skipped. It is tried on a level when the last frame's
         strong corners filled enough cells there."""
         cfg = self.cfg
@@ -135,7 +140,7 @@ class OrbExtractor:
             pts, score = self._corners(level, self.fast)
             strong = score >= self.fast_strong.getThreshold()
             self._strong_first[lv] = self._n_cells(pts[strong]) >= budget
-        keep = _spread(pts, score, cfg.grid_cell_px, budget)
+        keep = spread_over_grid(pts, score, cfg.grid_cell_px, budget)
         # level pixel centre i lies at (i + 0.5) * s - 0.5 in the full image (cv2.resize)
         scale_xy = np.array([img.shape[1] / w, img.shape[0] / h])
         uv = ((pts[keep].astype(np.float64) + 0.5) * scale_xy - 0.5).astype(np.float32)

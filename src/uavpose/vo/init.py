@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..geometry import rotation_angle_deg
 from . import ba
 from .config import VoConfig
 from .features import Features
@@ -136,16 +137,12 @@ def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio
     return (R, t, tri, p, par_deg), results, False
 
 
-def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1.0, 1.0))))
-
-
 def _agrees_with_one(R: np.ndarray, t: np.ndarray, pair: list, rot_deg: float = 0.5, dir_deg: float = 5.0) -> bool:
     """The motion (R, t) is close to exactly one of the two ambiguous homography motions."""
     close = []
     for r in pair:
         cos_t = float(np.clip(np.dot(t, r[5]) / max(np.linalg.norm(t) * np.linalg.norm(r[5]), 1e-12), -1, 1))
-        close.append(_rotation_angle_deg(R, r[4]) < rot_deg and np.degrees(np.arccos(cos_t)) < dir_deg)
+        close.append(rotation_angle_deg(R, r[4]) < rot_deg and np.degrees(np.arccos(cos_t)) < dir_deg)
     return sum(close) == 1
 
 
