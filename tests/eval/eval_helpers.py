@@ -43,7 +43,6 @@ def write_run_dir(run_dir: Path, full: bool = True, seed: int = 0) -> Path:
     """A small synthetic run directory in the layout of uavpose.eval.run_files (seeded)."""
     import json
 
-    from uavpose.eval.run_files import STATE_COLUMNS
     from uavpose.eval.trajectory import format_tum
 
     rng = np.random.default_rng(seed)
@@ -55,6 +54,18 @@ def write_run_dir(run_dir: Path, full: bool = True, seed: int = 0) -> Path:
     if not full:
         return run_dir
     (run_dir / "groundtruth.tum").write_text(format_tum(gt))
+    _write_states(run_dir, est)
+    _write_innovations_and_scale(run_dir, est, rng)
+    (run_dir / "streams.csv").write_text("stream,used,gated,late\nvisual_pose,140,10,2\nrange,95,5,0\nmag,0,0,0\n")
+    (run_dir / "metrics.json").write_text(json.dumps({"table2": {"fused": {ax: {"max": 1.0, "std": 0.2, "rmse": 0.5} for ax in ("x", "y", "z", "roll", "pitch", "yaw")}}}))
+    (run_dir / "config.yaml").write_text("eskf:\n  gate_probability: 0.999  # chi2 quantile\nscale:\n  min_pairs: 8\n")
+    return run_dir
+
+
+def _write_states(run_dir: Path, est: Trajectory) -> None:
+    """states.csv of ``est`` with constant biases and sigmas, a phase column and a flag."""
+    from uavpose.eval.run_files import STATE_COLUMNS
+
     n = len(est)
     cols = {"t": est.t_s}
     for k, a in enumerate("xyz"):
@@ -77,6 +88,9 @@ def write_run_dir(run_dir: Path, full: bool = True, seed: int = 0) -> Path:
         lines.append(",".join(vals + [str(flag[i])]))
     (run_dir / "states.csv").write_text("\n".join(lines) + "\n")
 
+
+def _write_innovations_and_scale(run_dir: Path, est: Trajectory, rng: np.random.Generator) -> None:
+    """innovations.csv (chi-square NIS draws), scale.csv and scale_pairs.csv (seeded by ``rng``)."""
     t_vo = est.t_s[::2]
     nis_vo = rng.chisquare(6, len(t_vo))
     t_r = est.t_s[::3]
@@ -97,7 +111,3 @@ def write_run_dir(run_dir: Path, full: bool = True, seed: int = 0) -> Path:
     (run_dir / "scale_pairs.csv").write_text(
         "z_vo,h_range,weight,used\n" + "".join(f"{a:.6f},{b:.6f},1.0,{int(k != 3)}\n" for k, (a, b) in enumerate(zip(z, h)))
     )
-    (run_dir / "streams.csv").write_text("stream,used,gated,late\nvisual_pose,140,10,2\nrange,95,5,0\nmag,0,0,0\n")
-    (run_dir / "metrics.json").write_text(json.dumps({"table2": {"fused": {ax: {"max": 1.0, "std": 0.2, "rmse": 0.5} for ax in ("x", "y", "z", "roll", "pitch", "yaw")}}}))
-    (run_dir / "config.yaml").write_text("eskf:\n  gate_probability: 0.999  # chi2 quantile\nscale:\n  min_pairs: 8\n")
-    return run_dir
