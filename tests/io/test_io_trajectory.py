@@ -30,6 +30,35 @@ def _same(a: Trajectory, b: Trajectory, sign_free: bool = False, tol: float = 0.
     np.testing.assert_allclose(qb, qa, rtol=0, atol=max(tol, 1e-15))
 
 
+class TestRules:
+    def test_repeated_stamp_is_refused(self):
+        q = np.tile([1.0, 0, 0, 0], (3, 1))
+        with pytest.raises(InputError, match="repeated stamp at row 2"):
+            Trajectory(np.array([0.0, 1.0, 1.0]), np.zeros((3, 3)), q)
+
+    def test_every_array_is_a_read_only_copy(self):
+        a = _traj(9, n=5, full=True)
+        v = np.array(a.v)
+        b = Trajectory(a.t_s, a.p, a.q_wxyz, a.t0_ns, v=v, b_g=a.b_g, b_a=a.b_a)
+        v[0, 0] = 99.0
+        assert b.v[0, 0] != 99.0
+        for name in ("t_s", "p", "q_wxyz", "v", "b_g", "b_a"):
+            assert not getattr(b, name).flags.writeable, name
+
+    def test_clocked_keeps_quaternion_bits_clockless_renormalises(self):
+        a = _traj(10, n=200)
+        q = a.q_wxyz * (1.0 + 1e-15)
+        np.testing.assert_array_equal(Trajectory(a.t_s, a.p, q, a.t0_ns).q_wxyz, q)
+        np.testing.assert_array_equal(Trajectory(a.t_s, a.p, q).q_wxyz, q / np.linalg.norm(q, axis=1)[:, None])
+
+    def test_subset_keeps_clock_and_extras(self):
+        a = _traj(11, n=20, full=True)
+        b = a.subset(slice(5, 10))
+        assert b.t0_ns == a.t0_ns and len(b) == 5
+        np.testing.assert_array_equal(b.t_ns(), a.t_ns()[5:10])
+        np.testing.assert_array_equal(b.b_a, a.b_a[5:10])
+
+
 class TestRoundTrip:
     @pytest.mark.parametrize("fmt", ["tum", "orbslam3", "euroc_gt"])
     def test_write_read_write_read(self, tmp_path, fmt):

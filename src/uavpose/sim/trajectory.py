@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from ..dataset import Calibration, Dataset, ImuStream, Truth
 from ..errors import ConfigError
-from ..geometry import quats_to_rots_scipy, rots_to_quats_scipy, rpy_to_rot
+from ..geometry import quats_mul, quats_to_rots_scipy, rots_to_quats_scipy, rpy_to_rot
 
 
 @dataclass(frozen=True)
@@ -76,10 +76,7 @@ def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
 
 def _rates_from_quat(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     """``ω_B = 2 vec(q* ⊗ q̇)`` for Hamilton ``q_WB`` (N, 4), vectorised."""
-    w1, v1 = q[:, 0], -q[:, 1:]
-    w2, v2 = q_dot[:, 0], q_dot[:, 1:]
-    vec = w1[:, None] * v2 + w2[:, None] * v1 + np.cross(v1, v2)
-    return 2.0 * vec
+    return 2.0 * quats_mul(q * np.array([1.0, -1.0, -1.0, -1.0]), q_dot)[:, 1:]
 
 
 # ---------------------------------------------------------------- analytic test motions
