@@ -1,4 +1,4 @@
-"""SO(3) and Hamilton quaternions (DESIGN.md section 2). numpy only.
+"""SO(3) and Hamilton quaternions (DESIGN.md section 2). numpy only (scipy in the two ``*_scipy`` conversions).
 
 Conventions: quaternions are Hamilton, stored ``[w, x, y, z]``; ``q_AB`` maps vectors in B to A.
 ``skew(a) @ b == cross(a, b)``. Rotation vectors use the right (local) perturbation
@@ -61,6 +61,11 @@ def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
         return np.eye(3) + 0.5 * k + (k @ k) / 12.0
     c = 1.0 / (angle * angle) - (1.0 + np.cos(angle)) / (2.0 * angle * np.sin(angle))
     return np.eye(3) + 0.5 * k + c * (k @ k)
+
+
+def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle [deg] of the rotation ``R_aᵀ R_b`` between two rotations, from its trace, in [0, 180]."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(R_a.T @ R_b) - 1) / 2, -1.0, 1.0))))
 
 
 # ---------------------------------------------------------------- quaternions [w, x, y, z]
@@ -161,6 +166,22 @@ def quat_wxyz_to_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate([q_wxyz[..., 1:4], q_wxyz[..., 0:1]], axis=-1)
 
 
+def quats_mul(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton product ``q_a ⊗ q_b`` of ``[w, x, y, z]`` arrays, broadcasting (.., 4)."""
+    a, b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
+    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        axis=-1,
+    )
+
+
 def quats_to_rots(q: np.ndarray) -> np.ndarray:
     """Vectorised :func:`quat_to_rot` for an (N, 4) array of ``[w, x, y, z]``."""
     q = np.asarray(q, dtype=float)
@@ -182,6 +203,22 @@ def rots_to_quats(r: np.ndarray) -> np.ndarray:
     """Vectorised :func:`rot_to_quat` for an (N, 3, 3) array."""
     return np.array([rot_to_quat(m) for m in np.asarray(r, dtype=float)]).reshape(-1, 4)
 
+
+
+def rots_to_quats_scipy(r: np.ndarray) -> np.ndarray:
+    """:func:`rots_to_quats` by scipy's algorithm, w >= 0: the simulator generates its truth and VO
+    with it. The two agree to 1 ulp but not bit for bit, and simulated datasets keep their values."""
+    from scipy.spatial.transform import Rotation  # scipy only where this is called
+
+    q = quat_xyzw_to_wxyz(Rotation.from_matrix(np.asarray(r, dtype=float)).as_quat())
+    return np.where(q[:, :1] < 0.0, -q, q)
+
+
+def quats_to_rots_scipy(q: np.ndarray) -> np.ndarray:
+    """:func:`quats_to_rots` by scipy's algorithm (the simulator's; see :func:`rots_to_quats_scipy`)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(quat_wxyz_to_xyzw(q)).as_matrix()
 
 # ---------------------------------------------------------------- Euler angles (reporting only)
 
