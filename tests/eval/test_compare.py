@@ -77,6 +77,7 @@ def test_camera_poses_are_compared_with_the_truth_moved_to_the_camera():
     assert plain["frame"] == "body" and plain["rows"][0]["ate"]["rot_deg"]["rmse"] > 10.0
 
 
+@pytest.mark.slow
 @pytest.mark.data
 def test_orbslam2_camera_poses_against_euroc_body_truth():
     """ORB-SLAM2 outputs cam0 poses (data README); with the truth moved to cam0 by its

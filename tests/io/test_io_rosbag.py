@@ -128,6 +128,7 @@ def test_read_dataset_dispatch(tmp_path, folder_dataset):
         read_dataset(tmp_path / "nothing.txt")
 
 
+@pytest.mark.slow
 @pytest.mark.data
 @pytest.mark.skipif(not (DATA / "euroc_V1_01").is_dir(), reason=f"real data folder {DATA} absent")
 def test_euroc_v1_folder_equals_its_bags(tmp_path):

@@ -40,6 +40,7 @@ def test_ground_point_lands_where_the_pinhole_projects_it(world):
         assert abs(img[v, u] - ref) <= 1.0
 
 
+@pytest.mark.slow
 def test_box_occludes_the_ground():
     box_world = World(make_world(1, n_boxes=0).texture, 60.0, np.array([[-0.5, -0.5, 0.0, 0.5, 0.5, 1.0]]))
     flat = make_world(1, n_boxes=0)

@@ -193,6 +193,7 @@ class TestMapFrame:
                       for k in range(200)], axis=0)
         np.testing.assert_allclose(ms, slow_error_ms_W(p_VC_m, R_VC, R_WV, sigma, 30.0), rtol=0.15)
 
+    @pytest.mark.slow
     def test_vo_alone_matches_the_papers_row_over_10_seeds(self):
         """As the map demo simulates it: the smooth along-track error too."""
         cfg = dataclasses.replace(self.cfg, vo=dataclasses.replace(self.cfg.vo, slow_error_frame="map",

@@ -1,6 +1,7 @@
 """Grid-spread ORB extraction and Hamming helpers (vo/features.py)."""
 
 import numpy as np
+import pytest
 
 from uavpose.sim.render import default_camera, make_world, render_frame
 from uavpose.vo.camera import Camera
@@ -48,6 +49,7 @@ def test_black_image_gives_no_features():
     assert len(f) == 0
 
 
+@pytest.mark.slow
 def test_strong_threshold_first_gives_the_same_features():
     cam = default_camera()
     img = render_frame(camera_path(1)[0], cam, make_world(3, n_boxes=25, box_area_m=14, box_height_m=(0.3, 1.5)),
@@ -60,6 +62,7 @@ def test_strong_threshold_first_gives_the_same_features():
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
 
 
+@pytest.mark.slow
 def test_keypoints_dropped_or_reordered_by_orb_keep_their_octave_and_score():
     cam = default_camera()
     img = render_frame(camera_path(1)[0], cam, make_world(3, n_boxes=0), np.random.default_rng(0))

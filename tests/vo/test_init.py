@@ -25,6 +25,7 @@ def _pair(seed: int, motion_C0: np.ndarray):
     return EXTRACT.extract(render_frame(T0, CAM, world, rng)), EXTRACT.extract(render_frame(T1, CAM, world, rng)), T0, T1
 
 
+@pytest.mark.slow
 def test_recovers_relative_pose():
     """Sideways baselines of 0.3 and 0.6 m in three worlds: CheckRT may refuse a pair (it is
     conservative), but most initialize and every one that does has the true motion."""

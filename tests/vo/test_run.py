@@ -59,6 +59,7 @@ def test_asl_folder(tmp_path, frames):
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_image_folder_with_times_and_intrinsics(tmp_path, frames):
     folder = tmp_path / "images"
     folder.mkdir()

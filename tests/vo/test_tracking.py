@@ -37,6 +37,7 @@ def _per_frame_errors(poses, results):
     return idx, np.array(dt), np.array(dr)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_tracking_accuracy_on_rendered_flight(seed):
     poses = camera_path(100)
@@ -54,6 +55,7 @@ def test_tracking_accuracy_on_rendered_flight(seed):
     assert np.linalg.norm(s * P @ R.T + t - G, axis=1).max() < 0.05
 
 
+@pytest.mark.slow
 def test_black_frames_force_a_new_segment():
     poses = camera_path(60)
     world = _world(4)
@@ -84,6 +86,7 @@ def test_still_frames_never_initialize():
     assert len(stream) == 0 and summary["not_initialized"] == 12 and summary["segments"] == 0
 
 
+@pytest.mark.slow
 def test_map_bounds_hold():
     cfg = VoConfig(max_keyframes=5, max_map_points=600)
     vo, results = _track(camera_path(60), _world(3), cfg)
