@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import yaml
 
-from uavpose.app.augment import augment, augmented_dataset, downward_T_BR, interpolate_poses
+from uavpose.app.augment import augment, augmented_dataset, downward_T_BR
 from uavpose.dataset import Calibration, Dataset, ImuStream, Truth
 from uavpose.errors import InputError
 from uavpose.geometry import quat_to_rot, rots_to_quats, rpy_to_rot
 from uavpose.io import read_asl, write_asl
+from uavpose.io.truth import interpolate_poses
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 V101 = DATA / "euroc_V1_01"

@@ -166,7 +166,9 @@ def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
     variance, heavy in the tails (VO NIS 5.82 against 5.94-6.02, 0.9 % of the updates gated).
     Told that direction and the true speed (no leak), the same filter on the same 10 flights has
     its VO NIS inside the bounds and a Gaussian's share gated."""
-    from uavpose.app.demo import consistency, consistency_over_seeds, map_demo_config
+    from uavpose.app.demo import map_demo_config
+    from uavpose.app.scoring import run_consistency
+    from uavpose.eval.consistency import consistency_over_runs
     from uavpose.estimator import Estimator
     from uavpose.pipeline import run_pipeline
     from uavpose.sim.scenarios import simulate
@@ -190,8 +192,8 @@ def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
             return u, speed, np.zeros(self.kf.P.shape[0])
 
         monkeypatch.setattr(Estimator, "_along_track_direction", told)
-        per_seed.append(consistency(ds, run_pipeline(ds, cfg.estimator)))
-    vo = consistency_over_seeds(per_seed, gate_probability=cfg.estimator.filter.gate_probability)["nis"]["visual_pose"]
+        per_seed.append(run_consistency(run_pipeline(ds, cfg.estimator), ds.truth))
+    vo = consistency_over_runs(per_seed, gate_probability=cfg.estimator.filter.gate_probability)["nis"]["visual_pose"]
     assert vo["mean_inside"], vo
     assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo
     assert vo["over_runs"]["fraction_inside"] >= 0.93, vo["over_runs"]

@@ -11,7 +11,7 @@ import pytest
 from uavpose.config import Config, VisionConfig
 from uavpose.filter.eskf import NominalState
 from uavpose.eval.consistency import chi2_bounds, nees, state_error_vector
-from uavpose.pipeline import run_pipeline
+from uavpose.pipeline import EventKind, measurement_events, run_estimator, run_pipeline
 from uavpose.sim.scenarios import default_config, simulate
 
 SIGMA_P_M = 0.01
@@ -56,27 +56,29 @@ def snapshot_errors(ds, res, t_min_s):
 class TestPhases:
     def test_output_at_imu_rate_after_alignment(self, short_run):
         ds, res = short_run
-        assert res.t_s[0] > res.window.t_end_s - 1e-9
+        w = res.alignment.window
+        assert res.t_s[0] > w.t_end_s - 1e-9
         assert np.allclose(np.diff(res.t_s), 1.0 / 200.0)
-        assert len(res.t_s) == int(np.sum(ds.imu.t_s >= res.window.t_end_s - 1e-9))  # alignment ends before t_end
+        assert len(res.t_s) == int(np.sum(ds.imu.t_s >= w.t_end_s - 1e-9))  # alignment ends before t_end
         assert np.allclose(np.linalg.norm(res.q_WB, axis=1), 1.0)
 
     def test_static_window_is_the_ground_phase(self, short_run):
         ds, res = short_run
         t0, t1 = ds.meta["phases"]["static"]
-        assert res.window.t_start_s >= t0 - 1e-9
-        assert res.window.t_end_s <= t1 + 0.5
-        assert res.window.t_end_s - res.window.t_start_s >= 2.0
+        w = res.alignment.window
+        assert w.t_start_s >= t0 - 1e-9
+        assert w.t_end_s <= t1 + 0.5
+        assert w.t_end_s - w.t_start_s >= 2.0
 
     def test_scale_accepted_with_enough_pairs(self, short_run):
         ds, res = short_run
-        est = res.estimator
-        assert est.scale.n_used >= 8
-        lam, sig = est.scale.estimate()
+        sc = res.scale
+        assert sc.n_used >= 8
+        lam, sig = sc.wls
         assert sig / lam <= 0.02
         # the reported standard error covers the error (the 2 % bound is the demo's, paper-outdoor)
-        assert abs(est.scale_value - ds.meta["scale_truth"]) < 3.0 * sig
-        assert est.fusing_since_s is not None and est.fusing_since_s < ds.meta["phases"]["takeoff"][1] + 5.0
+        assert abs(sc.value - ds.meta["scale_truth"]) < 3.0 * sig
+        assert sc.fusing_since_s is not None and sc.fusing_since_s < ds.meta["phases"]["takeoff"][1] + 5.0
 
     def test_in_flight_refits_of_the_scale_can_be_turned_off(self):
         ds = simulate("paper-outdoor", 1)  # its second climb (18-26 s) is within the sonar's reach
@@ -84,16 +86,16 @@ class TestPhases:
         for flag in (False, True):
             cfg = Config()
             cfg = dataclasses.replace(cfg, scale=dataclasses.replace(cfg.scale, reestimate_in_flight=flag))
-            runs[flag] = run_pipeline(ds, cfg).estimator
+            runs[flag] = run_pipeline(ds, cfg).scale
         off, on = runs[False], runs[True]
-        at_fusion = [lam for t, lam, _, _ in off.scale.history if t <= off.fusing_since_s + 1e-9][-1]
-        assert off.scale_value == at_fusion  # later pairs are collected and reported, not applied
-        assert off.scale.history[-1][0] > 18.0
-        assert on.scale_value != at_fusion and on.scale_value == on.scale.estimate()[0]
+        at_fusion = [lam for t, lam, _, _ in off.history if t <= off.fusing_since_s + 1e-9][-1]
+        assert off.value == at_fusion  # later pairs are collected and reported, not applied
+        assert off.history[-1][0] > 18.0
+        assert on.value != at_fusion and on.value == on.wls[0]
 
     def test_counts_add_up(self, short_run):
         ds, res = short_run
-        counts = res.estimator.counts
+        counts = res.counts
         for name in ("range", "vo"):
             c = counts[name]
             assert c.read == c.used + c.gated + c.unused + c.late + c.dropped, name
@@ -102,16 +104,29 @@ class TestPhases:
 
     def test_vo_before_fusion_is_not_fused(self, short_run):
         ds, res = short_run
-        kf = res.estimator.kf
-        fused_times = [r.t_s for r in kf.innovations if r.kind == "visual_pose"]
-        assert min(fused_times) >= res.estimator.fusing_since_s
+        fused_times = [r.t_s for r in res.innovations if r.kind == "visual_pose"]
+        assert min(fused_times) >= res.scale.fusing_since_s
+
+
+def test_measurement_events_in_time_order_ties_by_kind_then_row(short_run):
+    """The sensors sample on the IMU grid, so range, VO and magnetometer share stamps: at a tie
+    range comes first, then VO, then the magnetometer; VO from the window's start enters at t_from."""
+    ds, res = short_run
+    t_from, vo_from = float(res.t_s[0]) - 0.005, res.alignment.window.t_start_s
+    ev = measurement_events(ds, t_from, with_mag=True, vo_from=vo_from)
+    ref = [(float(t), 0, i) for i, t in enumerate(ds.range.t_s) if t > t_from]
+    ref += [(max(float(t), t_from), 1, i) for i, t in enumerate(ds.vo.t_s) if t >= vo_from]
+    ref += [(float(t), 2, i) for i, t in enumerate(ds.mag.t_s) if t > t_from]
+    assert [tuple(e) for e in ev] == sorted(ref)
+    ties = {e.t_s for e in ev if e.kind is EventKind.RANGE} & {e.t_s for e in ev if e.kind is EventKind.VO}
+    assert ties and {e.kind.stream for e in ev} == {"range", "vo", "mag"}
+    assert [e.kind for e in measurement_events(ds, t_from, with_mag=False)].count(EventKind.MAG) == 0
 
 
 class TestBadInput:
     def test_bad_vo_sample_is_dropped_and_state_untouched(self):
         ds = simulate("short-flight", 1)
-        res = run_pipeline(ds)
-        est = res.estimator
+        _, est = run_estimator(ds)
         x_before, P_before = est.kf.x.as_vector(), est.kf.P.copy()
         dropped = est.counts["vo"].dropped
         t = est.kf.t_s
@@ -123,8 +138,7 @@ class TestBadInput:
 
     def test_late_measurement_is_counted_not_fused(self):
         ds = simulate("short-flight", 2)
-        res = run_pipeline(ds)
-        est = res.estimator
+        _, est = run_estimator(ds)
         x_before = est.kf.x.as_vector()
         est.push_range(est.kf.t_s - 1.0, 1.0)
         assert est.counts["range"].late == 1
@@ -169,7 +183,7 @@ def _markov_run(scenario="short-flight", seed=0, slow_frame="camera", track_leng
     cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, vo_error_model="markov", vo_slow_frame=slow_frame,
                                                               vo_track_length_m=track_length_m))
     ds = simulate(scenario, seed)
-    return ds, run_pipeline(ds, cfg)
+    return ds, *run_estimator(ds, cfg)
 
 
 def _perturbed_residual(est, p_VC, R_VC, i, eps):
@@ -198,8 +212,7 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame, trac
     along-track error white or a state (in W's x-y)."""
     from uavpose.geometry import quat_to_rot, so3_exp
 
-    ds, res = _markov_run(slow_frame=slow_frame, track_length_m=track_length_m)
-    est = res.estimator
+    ds, res, est = _markov_run(slow_frame=slow_frame, track_length_m=track_length_m)
     kf = est.kf
     names = {"theta_WV", "p_WC0", "lambda", "vo_slow", "vo_drift_C", "vo_scale_path", "vo_drift_W"}
     assert {b.name for b in kf.aug} == (names | {"vo_track"} if track_length_m else names)
@@ -216,7 +229,8 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame, trac
     R_WV, p0, lam = kf.aug_x["theta_WV"], kf.aug_x["p_WC0"], kf.aug_x["lambda"][0]
     slow_W = (R_WV if slow_frame == "map" else R_WC) @ kf.aug_x["vo_slow"][:3]
     p_pred = p_WC + slow_W + track_W + kf.aug_x["vo_scale_path"][:3] + kf.aug_x["vo_drift_W"]
-    p_VC = est._first[3] + R_WV.T @ (p_pred - p0) / lam
+    p_VC0 = ds.vo.p_VC[np.flatnonzero(ds.vo.t_s >= res.alignment.window.t_start_s)[0]]  # V's first frame
+    p_VC = p_VC0 + R_WV.T @ (p_pred - p0) / lam
     R_VC = R_WV.T @ R_WC @ so3_exp(kf.aug_x["vo_drift_C"])
     r, H, R = est._visual_pose_with_anchor(p_VC, R_VC)
     np.testing.assert_allclose(r, 0.0, atol=1e-9)
@@ -249,7 +263,7 @@ def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_
         cfg = Config()
         cfg = dataclasses.replace(cfg, scale=dataclasses.replace(cfg.scale, max_rel_sigma=1e-6, accept_after_s=after_s))
         res = run_pipeline(ds, cfg)
-        out[after_s] = (scale_summary(res), res.estimator.counts["vo"].used, res.estimator.scale.pairs)
+        out[after_s] = (scale_summary(res), res.counts["vo"].used, res.scale.pairs)
     wide, used, pairs = out[3.0]
     assert wide["accepted"] and wide["accepted_wide"] and used > 100, out
     last_pair_s = max(p.t1_s for p in pairs if p.used)
@@ -269,16 +283,16 @@ def test_unknown_slow_error_frame_is_a_config_error():
 
 
 def test_markov_model_keeps_the_scale_and_counts():
-    ds, res = _markov_run("paper-outdoor", 0)
-    est = res.estimator
+    ds, res, _ = _markov_run("paper-outdoor", 0)
+    sc = res.scale
     lam_true = ds.meta["scale_truth"]
-    assert abs(est.scale_value / lam_true - 1.0) < 0.02
-    assert abs(est.scale_value - lam_true) < 3.0 * est.scale_sigma
-    assert len(est.scale_log) > 100 and est.scale_log[0][1] != est.scale_value  # refined by the filter
-    c = est.counts["vo"]
+    assert abs(sc.value / lam_true - 1.0) < 0.02
+    assert abs(sc.value - lam_true) < 3.0 * sc.sigma
+    assert len(sc.log) > 100 and sc.log[0][1] != sc.value  # refined by the filter
+    c = res.counts["vo"]
     assert c.read == c.used + c.gated + c.unused + c.late + c.dropped and c.used > 0.8 * c.read
-    lam0, _ = est.vo_alone_frame()
-    assert lam0 == est.scale_log[0][1]  # VO alone keeps the take-off's values
+    lam0, _ = res.vo_alone_frame
+    assert lam0 == sc.log[0][1]  # VO alone keeps the take-off's values
 
 
 def test_unknown_vo_error_model_is_a_config_error():
@@ -292,17 +306,17 @@ def test_unknown_vo_error_model_is_a_config_error():
 
 def test_an_isolated_range_echo_is_never_fused_and_counted_gated():
     ds = simulate("short-flight", 0)
-    est = run_pipeline(ds).estimator
+    _, est = run_estimator(ds)
     kf = est.kf
     t = kf.t_s
     c0 = dataclasses.replace(est.counts["range"])
     x0 = kf.x.as_vector().copy()
-    est._last_raw = None
+    est.push_range(t, float("nan"))  # an invalid reading: the next one has no valid reading before it
     est.push_range(t, 1.0)  # no valid reading before it: not fused
     est.push_range(t, 2.5)  # 1.5 m from the previous one: not fused
     assert np.array_equal(kf.x.as_vector(), x0)
     c = est.counts["range"]
-    assert c.gated == c0.gated + 2 and c.used == c0.used and c.read == c0.read + 2
+    assert c.gated == c0.gated + 2 and c.used == c0.used and c.unused == c0.unused + 1 and c.read == c0.read + 3
     est.push_range(t, 2.51)  # agrees with the one before: this one is fused (or gated by the filter)
     assert c.used + c.gated == c0.used + c0.gated + 3
 
@@ -311,5 +325,5 @@ def test_range_consistency_can_be_turned_off():
     cfg = Config()
     cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, range_consistency_m=0.0))
     ds = simulate("short-flight", 0)
-    on, off = run_pipeline(ds).estimator.counts["range"], run_pipeline(ds, cfg).estimator.counts["range"]
+    on, off = run_pipeline(ds).counts["range"], run_pipeline(ds, cfg).counts["range"]
     assert off.gated < on.gated and off.used > on.used

@@ -194,3 +194,14 @@ def test_cli_run_and_augment_small(tmp_path, capsys):
     assert "exists already" in msg
     msg = _cli_error(["augment", str(tmp_path / "rec"), "--out", str(tmp_path / "aug"), "--range"], capsys)
     assert "no ground truth" in msg and not (tmp_path / "aug").exists()
+
+
+def test_code_for_real_recordings_does_not_load_the_simulator():
+    """``uavpose run`` (and the readers, eval and the VO it uses) never imports uavpose.sim."""
+    import subprocess
+    import sys
+
+    code = ("import sys, uavpose.app.run, uavpose.io.truth, uavpose.vo.images, uavpose.eval.report; "
+            "print([m for m in sys.modules if m.startswith('uavpose.sim')])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

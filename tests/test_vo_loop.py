@@ -113,9 +113,9 @@ def test_frontend_stream_feeds_the_pipeline(short, takeoff_vo):
     stream, _ = takeoff_vo
     ds = dataclasses.replace(short, vo=stream)
     res = run_pipeline(ds)
-    c = res.estimator.counts["vo"]
+    c = res.counts["vo"]
     assert c.read == len(stream) and c.dropped == 0
-    assert res.estimator.scale.n_used >= 3  # height pairs of the climb from the real VO
+    assert res.scale.n_used >= 3  # height pairs of the climb from the real VO
 
 
 def test_frontend_dataset_replaces_the_emulator(short, monkeypatch):

@@ -179,10 +179,10 @@ def cmd_augment(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
-    p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
-    sub = p.add_subparsers(dest="command", required=True)
+OVERWRITE_HELP = "replace an existing output folder (only one uavpose wrote)"
+
+
+def _add_demo(sub) -> None:
     d = sub.add_parser("demo", help="simulate the paper's outdoor flight, fuse it, print Table 2")
     g = d.add_mutually_exclusive_group()
     g.add_argument("--seed", type=int, default=0)
@@ -194,15 +194,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the VO emulator's errors: the slow error turning with the camera (default), or 'map': "
                         "built up in the map and a smooth along-track error, the filter told so (the matched "
                         "model of the consistency check)")
-    d.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
+    d.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     d.set_defaults(func=cmd_demo)
+
+
+def _add_simulate(sub) -> None:
     s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
     s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
     s.add_argument("--images", action="store_true", help="also render grey camera frames into cam0/ (25 Hz, 752x480 PNG)")
-    s.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
+    s.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     s.set_defaults(func=cmd_simulate)
+
+
+def _add_vo(sub) -> None:
     v = sub.add_parser("vo", help="monocular visual odometry alone on an ASL folder (cam0) or a folder of images")
     v.add_argument("input", help="ASL folder (mav0/cam0) or a folder of images sorted by name")
     v.add_argument("--out", required=True, help="output folder (vo.tum, vo_summary.json)")
@@ -211,8 +217,11 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--intrinsics", nargs="+", type=float, metavar="V",
                     help="FX FY CX CY [K1 K2 P1 P2] (pinhole, radial-tangential)")
     v.add_argument("--times", help="frame times, seconds per line (else data.csv, times.txt or numeric file names)")
-    v.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
+    v.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     v.set_defaults(func=cmd_vo)
+
+
+def _add_run(sub) -> None:
     r = sub.add_parser("run", help="fuse a recording (ASL folder, ROS bag, ULog); write the run folder")
     r.add_argument("input", help="ASL folder, ROS 1 .bag, ROS 2 bag folder or PX4 .ulg")
     r.add_argument("--out", required=True, help="output folder (trajectory.tum, states.csv, summary.json, ...)")
@@ -224,12 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--calib", help="an ASL folder whose sensor.yaml files give the calibration (bags carry none)")
     r.add_argument("--align-window", nargs=2, type=float, metavar=("T0", "T1"),
                    help="static window for alignment, seconds since the first IMU stamp")
-    r.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
+    r.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     r.add_argument("--causal", action="store_true",
                    help="keep the causal output of the scale phase (no replay with the buffered VO poses)")
     r.add_argument("--vo-frontend", default="auto", choices=("auto", "on", "off"),
                    help="run uavpose's VO on cam0 and fuse it (auto: when the recording has images and no VO)")
     r.set_defaults(func=cmd_run)
+
+
+def _add_augment(sub) -> None:
     a = sub.add_parser("augment", help="add SIMULATED range/magnetometer streams to a recording from its truth")
     a.add_argument("input", help="ASL folder, ROS bag or ULog with ground truth (or --gt)")
     a.add_argument("--out", required=True, help="output ASL folder (DIR/mav0/...)")
@@ -237,8 +249,11 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--mag", action="store_true", help="add a simulated magnetometer (mag0)")
     a.add_argument("--gt", help="ground truth file when the recording has none")
     a.add_argument("--seed", type=int, default=0)
-    a.add_argument("--overwrite", action="store_true", help="replace an existing output folder (only one uavpose wrote)")
+    a.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     a.set_defaults(func=cmd_augment)
+
+
+def _add_eval(sub) -> None:
     e = sub.add_parser("eval", help="compare trajectories with ground truth: ATE, RPE, Table 2")
     e.add_argument("est", nargs="+", help="estimated trajectories (TUM, EuRoC csv, KITTI, ORB-SLAM3)")
     e.add_argument("--gt", required=True, help="ground-truth trajectory")
@@ -250,9 +265,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--camera", metavar="CALIB", help="the estimates are camera poses (a VO's output): the ground truth "
                    "is moved to the camera by T_BC from CALIB (Kalibr camchain yaml, or an ASL folder with cam0/sensor.yaml)")
     e.set_defaults(func=cmd_eval)
+
+
+def _add_report(sub) -> None:
     r = sub.add_parser("report", help="write RUN_DIR/report.html from a run folder")
     r.add_argument("run_dir")
     r.set_defaults(func=cmd_report)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
+    p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
+    sub = p.add_subparsers(dest="command", required=True)
+    for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_report):
+        add(sub)
     return p
 
 

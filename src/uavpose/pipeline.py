@@ -3,30 +3,88 @@
 :class:`~uavpose.estimator.Estimator` is the streaming API (push samples in time order, read the state); it owns the
 ESKF after alignment. :func:`run_pipeline` runs a whole :class:`~uavpose.dataset.Dataset` through
 it: the IMU is pushed in batches between measurements (the compiled kernel), each measurement at
-its own time (the IMU step split there, the sample interpolated).
+its own time (the IMU step split there, the sample interpolated). What the run produced comes back
+as a :class:`RunResult` of plain records, copied from the estimator once at the end.
+:func:`replay_scale_phase` runs it again over the scale phase with the VO poses buffered then.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 
+from .aiding.scale import ScalePair
+from .aiding.vo_frame import VoAnchor
 from .align import AlignmentResult, StaticWindow, find_static_window, fine_alignment
 from .config import Config
 from .dataset import Dataset
 from .errors import FilterError
-from .filter.eskf import Eskf, Idx
+from .filter.eskf import Eskf, Idx, Innovation, UpdateCounts
 from .estimator import Estimator, StreamCounts
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats
 from .models.range_height import tilt_cosine
 
-__all__ = ["Estimator", "RunResult", "StreamCounts", "run_pipeline"]
+__all__ = ["AlignmentRecord", "EventKind", "MeasurementEvent", "RunResult", "ScaleRecord", "StreamCounts",
+           "measurement_events", "replay_scale_phase", "run_estimator", "run_pipeline", "scale_in_use"]
 
 
-@dataclass
+class EventKind(IntEnum):
+    """A measurement's stream. The values order measurements that share a time stamp: range,
+    then VO, then magnetometer (after the IMU, which is pushed up to and including that time)."""
+
+    RANGE = 0
+    VO = 1
+    MAG = 2
+
+    @property
+    def stream(self) -> str:
+        """The stream's name in :attr:`RunResult.counts`."""
+        return self.name.lower()
+
+
+class MeasurementEvent(NamedTuple):
+    t_s: float
+    kind: EventKind
+    index: int  # row in the stream
+
+
+@dataclass(frozen=True)
+class ScaleRecord:
+    """The scale as the run left it (DESIGN.md section 6): the take-off's WLS and what was applied."""
+
+    value: float | None  # lambda in use at the end [m per VO unit]; None: never accepted
+    sigma: float  # standard error of ``value`` (NaN when fixed by calibration)
+    accepted: bool
+    accepted_wide: bool  # accepted once the climb was over, sigma above max_rel_sigma
+    log: tuple[tuple[float, float, float], ...]  # (t_s, lambda, sigma) as applied
+    pairs: tuple[ScalePair, ...]  # the current VO segment's height pairs, used or not
+    history: tuple[tuple[float, float, float, int], ...]  # (t_s, lambda, sigma, n) after each used pair
+    weights: np.ndarray  # WLS weights of the used pairs, oldest first
+    n_used: int
+    wls: tuple[float, float]  # (lambda, sigma) of the WLS over the used pairs
+    fusing_since_s: float | None  # time of the first VO pose fused; None: never
+
+    @property
+    def estimate(self) -> tuple[float, float]:
+        """``(lambda, sigma)`` in use, or the WLS one while not accepted."""
+        return self.wls if self.value is None else (self.value, self.sigma)
+
+
+@dataclass(frozen=True)
+class AlignmentRecord:
+    """The static window and what the alignment used (DESIGN.md section 5)."""
+
+    window: StaticWindow
+    used_magnetometer: bool
+
+
+@dataclass(frozen=True)
 class RunResult:
-    """Everything a run produced; the CLI writes it, eval reads it."""
+    """Everything a run produced, as plain records; the CLI writes it, eval reads it."""
 
     t_s: np.ndarray
     p_WB: np.ndarray
@@ -36,11 +94,17 @@ class RunResult:
     b_g: np.ndarray
     sigma: np.ndarray  # (N, 15) one-sigma of the error state, DESIGN.md order
     imu_gap: np.ndarray  # (N,) bool
-    window: StaticWindow
-    estimator: Estimator
+    alignment: AlignmentRecord
+    counts: dict[str, StreamCounts]  # per stream: read = used + gated + unused + late + dropped
+    update_counts: dict[str, UpdateCounts]  # per update type: accepted, gated
+    innovations: tuple[Innovation, ...]
+    scale: ScaleRecord
+    anchor: VoAnchor | None  # T_WV's anchor of the VO segment in use at the end
+    vo_alone_frame: tuple[float, np.ndarray] | None  # (lambda, T_WV) for VO alone
+    config: Config
     ins_alone: dict[str, np.ndarray]
     vo_world: dict[str, np.ndarray] | None
-    snapshots: list[tuple[float, np.ndarray, np.ndarray]]  # (t, nominal x (16), P (15x15)) ~1 Hz, for NEES
+    snapshots: tuple[tuple[float, np.ndarray, np.ndarray], ...]  # (t, nominal x (16), P (15x15)) ~1 Hz, for NEES
 
 
 def _ground_height(ds: Dataset, align: AlignmentResult, cfg: Config) -> float:
@@ -67,6 +131,16 @@ def run_pipeline(
 
     ``fixed_vo_frame`` = (lambda, T_WV) skips the scale phase (a calibrated VO, as the paper's
     T_WV; also the consistency tests' matched model)."""
+    return run_estimator(ds, cfg, align_window, fixed_vo_frame)[0]
+
+
+def run_estimator(
+    ds: Dataset,
+    cfg: Config | None = None,
+    align_window: tuple[float, float] | None = None,
+    fixed_vo_frame: tuple[float, np.ndarray] | None = None,
+) -> tuple[RunResult, Estimator]:
+    """:func:`run_pipeline`, and the estimator as the data left it (to push more samples into)."""
     cfg = cfg or Config()
     window = StaticWindow(*align_window) if align_window else find_static_window(ds.imu, cfg)
     incl = ds.calib.mag_inclination_rad
@@ -74,78 +148,117 @@ def run_pipeline(
     est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
                     use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
                     fixed_vo_frame=fixed_vo_frame)
-    kf = est.kf
     imu = ds.imu
-    k_start = int(np.searchsorted(imu.t_s, kf.t_s, side="right"))
-    ins_alone = _ins_alone(kf, imu, k_start)
-    events = _measurement_events(ds, kf.t_s, with_mag=est.use_mag_heading, vo_from=window.t_start_s)
+    k_start = int(np.searchsorted(imu.t_s, est.kf.t_s, side="right"))
+    ins_alone = _ins_alone(est.kf, imu, k_start)
+    events = measurement_events(ds, est.kf.t_s, with_mag=est.use_mag_heading, vo_from=window.t_start_s)
+    _count_unfused(ds, est, window.t_start_s)
+    out = _Outputs(len(imu) - k_start)
+    snapshots = _run_events(ds, est, events, out, k_start, cfg.filter.snapshot_period_s)
+    t_out = imu.t_s[k_start:]
+    gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
+    res = RunResult(
+        t_out, out.p, out.q, out.v, out.b_a, out.b_g, out.sigma, gaps,
+        AlignmentRecord(window, alignment.used_magnetometer),
+        counts={k: dataclasses.replace(c) for k, c in est.counts.items()},
+        update_counts={k: dataclasses.replace(c) for k, c in est.kf.counts.items()},
+        innovations=tuple(est.kf.innovations), scale=_scale_record(est), anchor=est.anchor,
+        vo_alone_frame=est.vo_alone_frame(), config=cfg, ins_alone=ins_alone, vo_world=_vo_world(ds, est),
+        snapshots=tuple(snapshots))
+    return res, est
+
+
+def _count_unfused(ds: Dataset, est: Estimator, t_window_s: float) -> None:
+    """Samples the event loop never pushes, counted read and unused."""
     if ds.vo is not None:  # VO poses before the static window: the body was elsewhere, not usable
-        n_early = int((ds.vo.t_s < window.t_start_s).sum())
+        n_early = int((ds.vo.t_s < t_window_s).sum())
         est.counts["vo"].read += n_early
         est.counts["vo"].unused += n_early
     if ds.mag is not None and not est.use_mag_heading:  # not fused after alignment: counted, not split for
-        n_mag = int((ds.mag.t_s > kf.t_s).sum())
+        n_mag = int((ds.mag.t_s > est.kf.t_s).sum())
         est.counts["mag"].read += n_mag
         est.counts["mag"].unused += n_mag
-    n_out = len(imu) - k_start
-    out_p = np.empty((n_out, 3)); out_q = np.empty((n_out, 4)); out_v = np.empty((n_out, 3))
-    out_ba = np.empty((n_out, 3)); out_bg = np.empty((n_out, 3)); out_sd = np.empty((n_out, 15))
+
+
+class _Outputs:
+    """The per-IMU-sample output arrays, filled batch by batch."""
+
+    def __init__(self, n: int) -> None:
+        self.p, self.q, self.v = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3))
+        self.b_a, self.b_g, self.sigma = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 15))
+
+    def put(self, sl: slice, o: dict[str, np.ndarray], kf: Eskf) -> None:
+        self.p[sl], self.q[sl], self.v[sl] = o["p"], o["q"], o["v"]
+        self.b_a[sl], self.b_g[sl] = kf.x.b_a, kf.x.b_g
+        self.sigma[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
+
+
+def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out: _Outputs, k_start: int,
+                snapshot_period_s: float) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Push the IMU up to each measurement, then the measurement; the IMU left after the last one.
+    Returns the ~1 Hz snapshots of the state and its covariance."""
+    imu, kf = ds.imu, est.kf
     k = k_start
     snapshots: list[tuple[float, np.ndarray, np.ndarray]] = []
-    names = ("range", "vo", "mag")
-    for n_done, (t_ev, kind, idx) in enumerate(events):
-        k_end = int(np.searchsorted(imu.t_s, t_ev, side="right"))  # IMU first on ties
+    for n_done, ev in enumerate(events):
+        k_end = int(np.searchsorted(imu.t_s, ev.t_s, side="right"))  # IMU first on ties
         if k_end > k:
             o = est.push_imu_batch(imu.t_s[k:k_end], imu.gyro_rad_s[k:k_end], imu.acc_m_s2[k:k_end])
-            sl = slice(k - k_start, k_end - k_start)
-            out_p[sl], out_q[sl], out_v[sl] = o["p"], o["q"], o["v"]
-            out_ba[sl], out_bg[sl] = kf.x.b_a, kf.x.b_g
-            out_sd[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
+            out.put(slice(k - k_start, k_end - k_start), o, kf)
             k = k_end
         if k >= len(imu):  # after the last IMU sample: nothing to propagate with; counted
-            for _, kind_left, _ in events[n_done:]:
-                est.counts[names[kind_left]].read += 1
-                est.counts[names[kind_left]].unused += 1
+            for left in events[n_done:]:
+                est.counts[left.kind.stream].read += 1
+                est.counts[left.kind.stream].unused += 1
             break
-        kf.predict_to(t_ev, imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
+        kf.predict_to(ev.t_s, imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
         try:
-            if kind == 0:
-                est.push_range(t_ev, float(ds.range.range_m[idx]))
-            elif kind == 1:
-                seg = int(ds.vo.segment[idx])
-                est.push_vo(t_ev, ds.vo.p_VC[idx], ds.vo.q_VC[idx], seg)
-            else:
-                est.push_mag(t_ev, ds.mag.field_B[idx])
+            _push(ds, est, ev)
         except FilterError:
-            est.counts[names[kind]].dropped += 1
-        if not snapshots or t_ev - snapshots[-1][0] >= cfg.filter.snapshot_period_s:
-            snapshots.append((t_ev, kf.x.as_vector(), kf.P[:Idx.N, :Idx.N].copy()))
+            est.counts[ev.kind.stream].dropped += 1
+        if not snapshots or ev.t_s - snapshots[-1][0] >= snapshot_period_s:
+            snapshots.append((ev.t_s, kf.x.as_vector(), kf.P[:Idx.N, :Idx.N].copy()))
     if k < len(imu):
         o = est.push_imu_batch(imu.t_s[k:], imu.gyro_rad_s[k:], imu.acc_m_s2[k:])
-        sl = slice(k - k_start, None)
-        out_p[sl], out_q[sl], out_v[sl] = o["p"], o["q"], o["v"]
-        out_ba[sl], out_bg[sl] = kf.x.b_a, kf.x.b_g
-        out_sd[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
-    t_out = imu.t_s[k_start:]
-    gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
-    return RunResult(t_out, out_p, out_q, out_v, out_ba, out_bg, out_sd, gaps, window, est, ins_alone,
-                     _vo_world(ds, est), snapshots)
+        out.put(slice(k - k_start, None), o, kf)
+    return snapshots
 
 
-def _measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
-                        vo_from: float = -np.inf) -> list[tuple[float, int, int]]:
-    """(time, kind, index) of every measurement after ``t_from``, in time order; VO from
-    ``vo_from`` (the static window's start) to ``t_from``, kept from before the filter starts,
-    enters at ``t_from``: the body is still in the window, so the pose there is the pose then."""
-    ev: list[tuple[float, int, int]] = []
+def _push(ds: Dataset, est: Estimator, ev: MeasurementEvent) -> None:
+    """One measurement into the estimator, at the filter's current time ``ev.t_s``."""
+    if ev.kind is EventKind.RANGE:
+        est.push_range(ev.t_s, float(ds.range.range_m[ev.index]))
+    elif ev.kind is EventKind.VO:
+        est.push_vo(ev.t_s, ds.vo.p_VC[ev.index], ds.vo.q_VC[ev.index], int(ds.vo.segment[ev.index]))
+    else:
+        est.push_mag(ev.t_s, ds.mag.field_B[ev.index])
+
+
+def measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
+                       vo_from: float = -np.inf) -> list[MeasurementEvent]:
+    """Every measurement after ``t_from``, in time order (ties: by :class:`EventKind`, then row);
+    VO from ``vo_from`` (the static window's start) to ``t_from``, kept from before the filter
+    starts, enters at ``t_from``: the body is still in the window, so the pose there is the pose then."""
+    t_parts, kinds, rows = [], [], []
+
+    def add(t_s: np.ndarray, kind: EventKind, sel: np.ndarray) -> None:
+        idx = np.flatnonzero(sel)
+        t_parts.append(np.asarray(t_s, dtype=float)[idx])
+        kinds.append(np.full(len(idx), int(kind)))
+        rows.append(idx)
+
     if ds.range is not None:
-        ev += [(float(t), 0, i) for i, t in enumerate(ds.range.t_s) if t > t_from]
+        add(ds.range.t_s, EventKind.RANGE, ds.range.t_s > t_from)
     if ds.vo is not None:
-        ev += [(max(float(t), t_from), 1, i) for i, t in enumerate(ds.vo.t_s) if t >= vo_from]
+        add(np.maximum(ds.vo.t_s, t_from), EventKind.VO, ds.vo.t_s >= vo_from)
     if ds.mag is not None and with_mag:
-        ev += [(float(t), 2, i) for i, t in enumerate(ds.mag.t_s) if t > t_from]
-    ev.sort(key=lambda e: (e[0], e[1], e[2]))
-    return ev
+        add(ds.mag.t_s, EventKind.MAG, ds.mag.t_s > t_from)
+    if not t_parts:
+        return []
+    t, kind, row = np.concatenate(t_parts), np.concatenate(kinds), np.concatenate(rows)
+    order = np.lexsort((row, kind, t))
+    return [MeasurementEvent(ti, EventKind(ki), ri)
+            for ti, ki, ri in zip(t[order].tolist(), kind[order].tolist(), row[order].tolist())]
 
 
 def _ins_alone(kf: Eskf, imu, k_start: int) -> dict[str, np.ndarray]:
@@ -153,6 +266,13 @@ def _ins_alone(kf: Eskf, imu, k_start: int) -> dict[str, np.ndarray]:
     twin = Eskf(kf.x, kf.P[:Idx.N, :Idx.N], kf.t_s, kf.gyro_rad_s, kf.acc_m_s2, imu=kf.imu, gravity_m_s2=kf.gravity_m_s2)
     o = twin.predict_batch(imu.t_s[k_start:], imu.gyro_rad_s[k_start:], imu.acc_m_s2[k_start:])
     return {"t_s": imu.t_s[k_start:], "p_WB": o["p"], "q_WB": o["q"]}
+
+
+def _scale_record(est: Estimator) -> ScaleRecord:
+    sc = est.scale
+    return ScaleRecord(est.scale_value, est.scale_sigma, est.scale_value is not None, est.scale_accepted_wide,
+                       tuple(est.scale_log), tuple(sc.pairs), tuple(sc.history), sc.weights(), sc.n_used,
+                       sc.estimate(), est.fusing_since_s)
 
 
 def _vo_world(ds: Dataset, est: Estimator) -> dict[str, np.ndarray] | None:
@@ -167,3 +287,49 @@ def _vo_world(ds: Dataset, est: Estimator) -> dict[str, np.ndarray] | None:
     p_WC = (T_WV[:3, :3] @ (lam * ds.vo.p_VC[sel]).T).T + T_WV[:3, 3]
     p_WB = p_WC - np.einsum("nij,j->ni", R_WB, p_BC)
     return {"t_s": ds.vo.t_s[sel], "p_WB": p_WB, "q_WB": rots_to_quats(R_WB)}
+
+
+# ------------------------------------------------------------------ the scale phase again, offline
+
+
+def scale_in_use(res: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """The scale and its sigma the filter used at each output time (NaN before it was accepted),
+    from the log of applied values (the current VO segment's)."""
+    sc = res.scale
+    lam = np.full(len(res.t_s), np.nan)
+    sig = np.full(len(res.t_s), np.nan)
+    if sc.value is None or sc.fusing_since_s is None:
+        return lam, sig
+    log = sc.log or ((sc.fusing_since_s, sc.value, sc.sigma),)
+    times = np.array([t for t, _, _ in log])
+    idx = np.searchsorted(times, res.t_s, side="right") - 1
+    ok = (idx >= 0) & (res.t_s >= sc.fusing_since_s)
+    lam[ok] = np.array([v for _, v, _ in log])[idx[ok]]
+    sig[ok] = np.array([v for _, _, v in log])[idx[ok]]
+    return lam, sig
+
+
+def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunResult, dict | None]:
+    """The scale phase again with the VO poses it buffered, once the scale is known (DESIGN.md 8).
+
+    While the scale is collected no VO pose is fused and the INS with the range drifts (metres in
+    ten seconds with a MEMS IMU). Offline, the poses buffered then are used: a second pass from
+    the same alignment with ``fixed_vo_frame`` = (the scale accepted at ``fusing_since_s``, its
+    ``T_WV``) gives the output before ``fusing_since_s``; from then on the first (causal) pass is
+    kept, with its later re-estimates of the scale. Returns the mixed result and what was
+    replayed (``mask``: the rows replaced), or ``res`` and None when nothing was. The counts,
+    scale and innovations of the result are the causal pass's."""
+    since = res.scale.fusing_since_s
+    if since is None or res.anchor is None or res.anchor.segment != 0 or len(res.t_s) == 0:
+        return res, None
+    lam = scale_in_use(res)[0]
+    lam_acc = float(lam[int(np.argmax(np.isfinite(lam)))])
+    first = run_pipeline(ds, cfg, align_window=(res.alignment.window.t_start_s, res.alignment.window.t_end_s),
+                         fixed_vo_frame=(lam_acc, res.anchor.T_WV(lam_acc)))
+    sel = res.t_s < since
+    if len(first.t_s) != len(res.t_s) or not sel.any():
+        return res, None
+    mix = {name: np.where(sel.reshape((-1,) + (1,) * (getattr(res, name).ndim - 1)), getattr(first, name), getattr(res, name))
+           for name in ("p_WB", "q_WB", "v_WB", "b_a", "b_g", "sigma", "imu_gap")}
+    info = {"replayed": True, "rows": int(sel.sum()), "until_s": since, "scale": lam_acc, "mask": sel}
+    return dataclasses.replace(res, **mix), info

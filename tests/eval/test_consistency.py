@@ -12,7 +12,9 @@ from uavpose.filter.eskf import Innovation
 from uavpose.errors import InputError
 from uavpose.eval.consistency import (
     chi2_bounds,
+    anees_over_matched_runs,
     anees_over_runs,
+    consistency_over_runs,
     gated_chi2_bounds,
     nees,
     nees_summary,
@@ -201,3 +203,32 @@ class TestAneesOverRuns:
             anees_over_runs(np.full((2, 2), np.nan), 1)
         with pytest.raises(InputError):
             anees_over_runs(np.ones(3), 1)
+
+
+class TestConsistencyOverRuns:
+    def test_series_are_matched_by_time_to_a_millisecond(self):
+        a = {"t_s": [1.0, 2.0, 3.0], "values": [1.0, 2.0, 3.0]}
+        b = {"t_s": [1.0004, 2.0, 4.0], "values": [3.0, 4.0, 5.0]}  # 1.0004 is a's 1.0; 4.0 only b's
+        r = anees_over_matched_runs([a, b], 1)
+        grid = np.array([[1.0, 2.0, 3.0, np.nan], [3.0, 4.0, np.nan, 5.0]])
+        expected = anees_over_runs(grid, 1)
+        assert r["times"] == 4 and r["runs"] == 2
+        assert r == {k: expected[k] for k in r}
+        assert r["mean"] == pytest.approx(np.mean([2.0, 3.0, 3.0, 5.0]))
+
+    def test_nis_pooled_over_runs_by_accepted_updates(self):
+        rng = np.random.default_rng(4)
+        per_run = []
+        for n in (300, 100):
+            v = rng.chisquare(2, n)
+            t = list(np.arange(n) * 0.1)
+            recs = [Innovation("vo", ti, np.zeros(2), np.eye(2), float(x), True) for ti, x in zip(t, v)]
+            per_run.append({"nis": nis_summary(recs), "nis_series": {"vo": {"t_s": t, "values": list(v)}},
+                            "pose_nees": {"t_s": t, "values": list(v)}})
+        out = consistency_over_runs(per_run)
+        vo = out["nis"]["vo"]
+        pooled = (per_run[0]["nis"]["vo"]["mean_nis"] * 300 + per_run[1]["nis"]["vo"]["mean_nis"] * 100) / 400
+        assert vo["accepted"] == 400 and vo["gated"] == 0 and vo["mean_nis"] == pytest.approx(pooled)
+        assert list(vo["bounds"]) == list(gated_chi2_bounds(2, 400))
+        assert vo["over_runs"]["runs"] == 2 and vo["over_runs"]["times"] == 300
+        assert out["pose_nees"]["times"] == 300 and "state_nees" not in out  # only when every run has it

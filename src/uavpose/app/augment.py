@@ -1,5 +1,5 @@
 """Add SIMULATED range and magnetometer streams to a real recording from its ground truth
-(issue 3, item 4; EuRoC has neither sensor). The models are the simulator's (DESIGN.md section 12,
+(EuRoC has neither sensor). The models are the simulator's (DESIGN.md section 12,
 :mod:`uavpose.sim.sensors`) applied to the truth poses interpolated at the sensor instants.
 
 - Range (``RangeSimConfig``: 20 Hz, 1 cm noise, 2 % dropouts, 1 % spurious short echoes, NaN beyond
@@ -26,46 +26,21 @@ import json
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from ..dataset import Dataset, MagStream, RangeStream, Truth
 from ..errors import InputError
 from ..geometry import quat_to_rot, rotation_with_z_along
-from ..io import read_dataset, read_trajectory
+from ..io import read_dataset
 from ..io.asl_write import write_mav0
 from ..io.atomic import atomic_write_text
 from ..io.output_folder import check_output_path, output_folder
+from ..io.truth import interpolate_poses, truth_from_file
 from ..sim.config import MagSimConfig, RangeSimConfig
 from ..sim.sensors import simulate_mag, simulate_range
 from ..sim.trajectory import Kinematics
 
 MOUNT_OFFSET_M = 0.3  # sensor height above the ground at the lowest truth pose [m] (> range min 0.2 m)
 _STREAM_RANGE, _STREAM_MAG = 101, 102  # rng stream ids, apart from the simulator's
-
-
-def truth_from_file(path: str | Path, t0_ns: int) -> Truth:
-    """A ground-truth file (TUM / EuRoC csv / ORB-SLAM3 / KITTI with times) as a :class:`Truth`
-    on the dataset's clock ``t0_ns``."""
-    traj = read_trajectory(path)
-    if traj.t0_ns is None:
-        raise InputError(f"{path}: ground truth without time stamps (a KITTI file needs its times file)")
-    traj = traj.with_epoch(t0_ns)
-    try:
-        return Truth(traj.t_s, traj.p, traj.q_wxyz, traj.v, traj.b_a, traj.b_g)
-    except InputError as e:
-        raise InputError(f"{path}: {e}") from e
-
-
-def interpolate_poses(truth: Truth, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``p_WB`` (N, 3) linear and ``R_WB`` (N, 3, 3) by slerp at ``t_s`` (inside the truth's span)."""
-    t_s = np.asarray(t_s, dtype=float)
-    if len(truth) < 2 or t_s.min() < truth.t_s[0] or t_s.max() > truth.t_s[-1]:
-        raise InputError(f"truth: {len(truth)} poses over [{truth.t_s[0]:.3f}, {truth.t_s[-1]:.3f}] s do not "
-                         f"cover [{t_s.min():.3f}, {t_s.max():.3f}] s")
-    p = np.column_stack([np.interp(t_s, truth.t_s, truth.p_WB[:, k]) for k in range(3)])
-    q_xyzw = np.concatenate([truth.q_WB[:, 1:4], truth.q_WB[:, 0:1]], axis=1)
-    R = Slerp(truth.t_s, Rotation.from_quat(q_xyzw))(t_s).as_matrix()
-    return p, R
 
 
 def _kinematics(truth: Truth, t_s: np.ndarray) -> Kinematics:

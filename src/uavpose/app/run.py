@@ -1,4 +1,4 @@
-"""``uavpose run``: a real recording through the pipeline, and its run folder (issue 3, item 2).
+"""``uavpose run``: a real recording through the pipeline, and its run folder.
 
 :func:`run_recording` reads the recording (ASL folder, ROS bag or ULog), adds what the flags give
 (an external VO trajectory, ground truth, a range stream, a calibration), resolves the config,
@@ -36,21 +36,18 @@ import numpy as np
 import yaml
 
 from ..align import StaticWindow, find_static_window
-from .augment import interpolate_poses, truth_from_file
 from ..config import Config, load_yaml
-from ..dataset import Calibration, Dataset, RangeStream, Truth, VoStream
+from ..dataset import Calibration, Dataset, RangeStream, VoStream
 from ..errors import InputError
-from ..eval.alignment import align
-from ..eval.association import associate_trajectories
-from ..eval.metrics import ate
-from ..eval.table2 import table2_blocks
-from ..eval.trajectory import Trajectory
-from ..geometry import quat_to_rot, quats_to_rots, rots_to_quats, rots_to_rpy
+from ..geometry import quat_to_rot, rots_to_rpy
 from ..io import read_dataset, read_trajectory
 from ..io.assemble import to_seconds
 from ..io.output_folder import output_folder
-from ..pipeline import RunResult, run_pipeline
-from .run_folder import write_run_folder
+from ..io.trajectory import Trajectory
+from ..io.truth import truth_from_file
+from ..pipeline import RunResult, replay_scale_phase, run_pipeline
+from .run_folder import RunFiles, write_run_folder
+from .scoring import recording_scores, truth_in_world
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -103,7 +100,7 @@ def vo_from_file(path: str | Path, t0_ns: int, fmt: str = "auto") -> tuple[VoStr
 
 def frontend_vo(ds: Dataset) -> tuple[Dataset, dict]:
     """``ds`` with its VO from :mod:`uavpose.vo` on its own frames (``cam0``), and the VO summary."""
-    from ..sim.frontend_loop import vo_from_images
+    from ..vo.images import vo_from_images
 
     if ds.images is None or len(ds.images) == 0:
         raise InputError(f"{ds.name}: --vo-frontend needs camera frames (cam0), the recording has none")
@@ -177,62 +174,25 @@ def range_axis_from_gravity(ds: Dataset, window: StaticWindow) -> np.ndarray:
     return T
 
 
-def _yaw_about_z(R: np.ndarray) -> float:
-    """Angle of the rotation about z closest to ``R`` (Frobenius)."""
-    return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
-
-
-def truth_in_world(truth: Truth, res: RunResult) -> Trajectory:
-    """The truth moved into W at the filter's first output (module docstring)."""
-    p_G, R_G = interpolate_poses(truth, res.t_s[:1])
-    yaw = _yaw_about_z(quat_to_rot(res.q_WB[0]) @ R_G[0].T)
-    c, s = np.cos(yaw), np.sin(yaw)
-    R_WG = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    t_WG = res.p_WB[0] - R_WG @ p_G[0]
-    R_WB = np.einsum("ij,njk->nik", R_WG, quats_to_rots(truth.q_WB))
-    return Trajectory(truth.t_s, truth.p_WB @ R_WG.T + t_WG, rots_to_quats(R_WB))
-
-
-def metrics_blocks(truth_W: Trajectory, truth: Truth, res: RunResult) -> dict:
-    """Table 2 blocks (fused, VO, INS) against the truth in W, and the SE(3)-aligned ATE."""
-    fused = Trajectory(res.t_s, res.p_WB, res.q_WB)
-    out: dict = {"table2": {"fused": table2_blocks(fused, truth_W)}}
-    ins = res.ins_alone
-    out["table2"]["ins"] = table2_blocks(Trajectory(ins["t_s"], ins["p_WB"], ins["q_WB"]), truth_W)
-    if res.vo_world is not None:
-        vo = res.vo_world
-        keep = vo["t_s"] >= res.t_s[0]
-        if keep.any():
-            out["table2"]["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth_W)
-    est_a, gt_a = associate_trajectories(fused, Trajectory(truth.t_s, truth.p_WB, truth.q_WB), max_gap_s=0.01)
-    a = ate(align(est_a, gt_a, "se3")[0], gt_a)
-    out["ate_se3_rmse_m"] = a["trans"]["rmse"]
-    out["ate_se3"] = a
-    out["ate_associated_poses"] = len(est_a)
-    out["truth_frame"] = "truth moved into W by position and yaw at the filter's first output (uavpose.app.run docstring)"
-    return out
-
-
 def stream_summary(ds: Dataset, res: RunResult) -> dict:
     """Per stream: the reader's row counts and what the filter did with each sample.
 
     ``read`` = samples in the dataset = used + gated + unused + late + dropped. Samples at or
     before the filter's start (alignment window and before) count as ``unused`` and also as
     ``before_filter``, except the IMU's window samples, which the alignment used."""
-    est = res.estimator
     k_start = len(ds.imu) - len(res.t_s)
     t_start = float(ds.imu.t_s[k_start - 1]) if k_start > 0 else -np.inf  # the filter's start time
     reports = ds.meta.get("read_report", {})
     out: dict = {}
     n_imu = len(ds.imu)
-    n_before_window = int(np.searchsorted(ds.imu.t_s, res.window.t_start_s))
+    n_before_window = int(np.searchsorted(ds.imu.t_s, res.alignment.window.t_start_s))
     out["imu"] = {"read": n_imu, "used": n_imu - n_before_window, "gated": 0, "unused": n_before_window,
-                  "late": 0, "dropped": 0, "used_alignment": n_imu - n_before_window - est.counts["imu"].used}
+                  "late": 0, "dropped": 0, "used_alignment": n_imu - n_before_window - res.counts["imu"].used}
     for name in ("range", "vo", "mag"):
         stream = getattr(ds, name)
         if stream is None:
             continue
-        c = est.counts[name]
+        c = res.counts[name]
         before = len(stream) - c.read if name != "vo" else 0
         out[name] = {"read": len(stream), "used": c.used, "gated": c.gated, "unused": c.unused + before,
                      "late": c.late, "dropped": c.dropped, "before_filter": int((stream.t_s <= t_start).sum())}
@@ -245,7 +205,7 @@ def stream_summary(ds: Dataset, res: RunResult) -> dict:
 
 def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
     """The window (dataset seconds, seconds since the first IMU stamp) and the aligned state."""
-    w = res.window
+    w = res.alignment.window
     imu0 = float(ds.imu.t_s[0])
     R = quat_to_rot(res.q_WB[0])
     rpy = np.degrees(rots_to_rpy(R[None])[0])
@@ -254,17 +214,18 @@ def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
             "roll_deg": float(rpy[0]), "pitch_deg": float(rpy[1]), "yaw_deg": float(rpy[2]),
             "q_WB": res.q_WB[0].tolist(), "b_a_m_s2": res.b_a[0].tolist(), "b_g_rad_s": res.b_g[0].tolist(),
             "sigma_theta_deg": np.degrees(sd[3:6]).tolist(), "sigma_b_a_m_s2": sd[9:12].tolist(),
-            "sigma_b_g_rad_s": sd[12:15].tolist(), "used_magnetometer": res.estimator.alignment.used_magnetometer,
-            "yaw_source": "magnetometer" if res.estimator.alignment.used_magnetometer else "none: W's yaw is the body's at alignment"}
+            "sigma_b_g_rad_s": sd[12:15].tolist(), "used_magnetometer": res.alignment.used_magnetometer,
+            "yaw_source": "magnetometer" if res.alignment.used_magnetometer else "none: W's yaw is the body's at alignment"}
 
 
 def scale_summary(res: RunResult) -> dict:
-    est = res.estimator
-    lam, sig = est.scale.estimate() if est.scale_value is None else (est.scale_value, est.scale_sigma)
-    return {"estimate": est.scale_value if est.scale_value is not None else (lam if np.isfinite(lam) else None),
-            "sigma": float(sig) if np.isfinite(sig) else None, "pairs": est.scale.n_used,
-            "pairs_total": len(est.scale.pairs), "accepted": est.scale_value is not None,
-            "accepted_wide": est.scale_accepted_wide, "fusing_since_s": est.fusing_since_s}
+    """The scale in use (or the WLS one while not accepted), its pairs and when fusion began."""
+    sc = res.scale
+    lam, sig = sc.estimate
+    return {"estimate": sc.value if sc.value is not None else (lam if np.isfinite(lam) else None),
+            "sigma": float(sig) if np.isfinite(sig) else None, "pairs": sc.n_used,
+            "pairs_total": len(sc.pairs), "accepted": sc.accepted,
+            "accepted_wide": sc.accepted_wide, "fusing_since_s": sc.fusing_since_s}
 
 
 def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | None = None,
@@ -277,7 +238,7 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
     failed run leaves nothing. ``calib_path``: an ASL folder whose ``sensor.yaml`` files give the
     calibration (a bag carries none). ``replay``: the scale phase's output from a second pass
-    with the buffered VO poses (:func:`replay_scale_phase`); False keeps the causal output.
+    with the buffered VO poses (:func:`uavpose.pipeline.replay_scale_phase`); False keeps the causal output.
     ``vo_frontend``: run :mod:`uavpose.vo` on the recording's cam0 frames and fuse its poses;
     None (default) does so when the recording has images and no VO (no ``vo`` file, no vo0).
     """
@@ -291,6 +252,35 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
 
 def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format, calib_path, replay,
                     vo_frontend):
+    """The summary, and the writer of the run folder (called inside the output folder)."""
+    ds, sources, frontend = _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend)
+    cfg, imu_source = resolve_config(config_path, ds)
+    window = static_window(ds, cfg, align_window)
+    range_axis = "calibration T_BR"
+    if ds.range is not None and ds.calib.T_BR is None:
+        ds = dataclasses.replace(ds, calib=dataclasses.replace(ds.calib, T_BR=range_axis_from_gravity(ds, window)))
+        range_axis = "gravity in the static window (+z_R = -f/|f|, lever arm zero)"
+    causal = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
+    res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
+    summary = _summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
+    mask = replayed.pop("mask") if replayed else None
+    summary["replay"] = replayed or {"replayed": False}
+    if frontend is not None:
+        summary["vo_frontend"] = frontend
+    truth_W, metrics = None, None
+    if ds.truth is not None:
+        truth_W = truth_in_world(ds.truth, res)
+        summary["metrics"] = recording_scores(truth_W, ds.truth, res)
+        if res is not causal:
+            summary["metrics"]["ate_se3_rmse_m_causal"] = recording_scores(truth_W, ds.truth, causal)["ate_se3_rmse_m"]
+        metrics = {"table2": summary["metrics"]["table2"], "ate_se3_rmse_m": summary["metrics"]["ate_se3_rmse_m"]}
+    gt_file = None if truth_W is None else Trajectory(truth_W.t_s, truth_W.p, truth_W.q_wxyz, ds.t0_ns)
+    files = RunFiles(config=cfg, summary=summary, metrics=metrics, groundtruth=gt_file, replayed=mask)
+    return summary, lambda tmp: write_run_folder(tmp, res, ds.t0_ns, files)
+
+
+def _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend) -> tuple[Dataset, dict, dict | None]:
+    """The recording with what the flags add; where each stream came from; the front end's summary."""
     calib = read_calibration(calib_path) if calib_path is not None else None
     ds = read_input(input_path, calib)
     sources = {"input": str(input_path)}
@@ -306,67 +296,27 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
         ds = dataclasses.replace(ds, truth=truth_from_file(gt, ds.t0_ns))
         sources["truth"] = str(gt)
     if range_path is not None:
-        stream, sensor, rep = range_from_folder(range_path, ds.t0_ns)
-        kw = {}
-        if "T_BS" in sensor:
-            from ..io.asl_yaml import matrix4
-
-            kw["T_BR"] = matrix4(sensor["T_BS"], f"{range_path}: T_BS")
-        for key, field in (("min_range", "range_min_m"), ("max_range", "range_max_m")):
-            if key in sensor:
-                kw[field] = float(sensor[key])
-        ds = dataclasses.replace(ds, range=stream, calib=dataclasses.replace(ds.calib, **kw),
-                                 meta={**ds.meta, "read_report": {**ds.meta.get("read_report", {}), "range0": rep}})
+        ds = _with_range(ds, range_path)
         sources["range"] = str(range_path)
-        if sensor.get("simulated") is True:
-            ds.meta["simulated_streams"] = sorted(set(ds.meta.get("simulated_streams", [])) | {"range"})
-    cfg, imu_source = resolve_config(config_path, ds)
-    window = static_window(ds, cfg, align_window)
-    range_axis = "calibration T_BR"
-    if ds.range is not None and ds.calib.T_BR is None:
-        ds = dataclasses.replace(ds, calib=dataclasses.replace(ds.calib, T_BR=range_axis_from_gravity(ds, window)))
-        range_axis = "gravity in the static window (+z_R = -f/|f|, lever arm zero)"
-    causal = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
-    res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
-    summary = _summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
-    mask = replayed.pop("mask") if replayed else None
-    summary["replay"] = replayed or {"replayed": False}
-    if frontend is not None:
-        summary["vo_frontend"] = frontend
-    truth_W = None
-    if ds.truth is not None:
-        truth_W = truth_in_world(ds.truth, res)
-        summary["metrics"] = metrics_blocks(truth_W, ds.truth, res)
-        if res is not causal:
-            summary["metrics"]["ate_se3_rmse_m_causal"] = metrics_blocks(truth_W, ds.truth, causal)["ate_se3_rmse_m"]
-    return summary, lambda tmp: write_run_folder(tmp, ds, res, cfg, summary, truth_W, mask)
+    return ds, sources, frontend
 
 
-def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunResult, dict | None]:
-    """The scale phase again with the VO poses it buffered, once the scale is known (DESIGN.md 8).
+def _with_range(ds: Dataset, range_path: str | Path) -> Dataset:
+    """``ds`` with the range stream of an ASL ``range0`` folder, its sensor.yaml in the calibration."""
+    stream, sensor, rep = range_from_folder(range_path, ds.t0_ns)
+    kw = {}
+    if "T_BS" in sensor:
+        from ..io.asl_yaml import matrix4
 
-    While the scale is collected no VO pose is fused and the INS with the range drifts (metres in
-    ten seconds with a MEMS IMU). Offline, the poses buffered then are used: a second pass from
-    the same alignment with ``fixed_vo_frame`` = (the scale accepted at ``fusing_since_s``, its
-    ``T_WV``) gives the output before ``fusing_since_s``; from then on the first (causal) pass is
-    kept, with its later re-estimates of the scale. Rows so replaced carry ``flag_replayed``. The
-    counts, scale and innovations in the summary are the causal pass's."""
-    from .run_folder import scale_in_use
-
-    est = res.estimator
-    if est.fusing_since_s is None or est.anchor is None or est.anchor.segment != 0 or len(res.t_s) == 0:
-        return res, None
-    lam = scale_in_use(res)[0]
-    lam_acc = float(lam[int(np.argmax(np.isfinite(lam)))])
-    first = run_pipeline(ds, cfg, align_window=(res.window.t_start_s, res.window.t_end_s),
-                         fixed_vo_frame=(lam_acc, est.anchor.T_WV(lam_acc)))
-    sel = res.t_s < est.fusing_since_s
-    if len(first.t_s) != len(res.t_s) or not sel.any():
-        return res, None
-    mix = {name: np.where(sel.reshape((-1,) + (1,) * (getattr(res, name).ndim - 1)), getattr(first, name), getattr(res, name))
-           for name in ("p_WB", "q_WB", "v_WB", "b_a", "b_g", "sigma", "imu_gap")}
-    info = {"replayed": True, "rows": int(sel.sum()), "until_s": est.fusing_since_s, "scale": lam_acc, "mask": sel}
-    return dataclasses.replace(res, **mix), info
+        kw["T_BR"] = matrix4(sensor["T_BS"], f"{range_path}: T_BS")
+    for key, field in (("min_range", "range_min_m"), ("max_range", "range_max_m")):
+        if key in sensor:
+            kw[field] = float(sensor[key])
+    ds = dataclasses.replace(ds, range=stream, calib=dataclasses.replace(ds.calib, **kw),
+                             meta={**ds.meta, "read_report": {**ds.meta.get("read_report", {}), "range0": rep}})
+    if sensor.get("simulated") is True:
+        ds.meta["simulated_streams"] = sorted(set(ds.meta.get("simulated_streams", [])) | {"range"})
+    return ds
 
 
 def _summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source: str, range_axis: str,
@@ -384,11 +334,9 @@ def _summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source
         "scale": scale_summary(res),
         "range_axis": range_axis if ds.range is not None else None,
         "imu_noise_source": imu_source,
-        "updates": {k: vars(v) for k, v in res.estimator.kf.counts.items()},
+        "updates": {k: vars(v) for k, v in res.update_counts.items()},
     }
 
 
-
-
-__all__ = ["run_recording", "vo_from_file", "frontend_vo", "range_from_folder", "resolve_config", "truth_in_world",
-           "range_axis_from_gravity", "replay_scale_phase", "read_calibration"]
+__all__ = ["run_recording", "vo_from_file", "frontend_vo", "range_from_folder", "resolve_config",
+           "range_axis_from_gravity", "read_calibration", "read_camera_extrinsic", "scale_summary"]

@@ -1,28 +1,28 @@
-"""The files of a run folder (names and columns as :mod:`uavpose.eval.run_files` documents them).
+"""The files of a run folder (names and columns as :mod:`uavpose.eval.run_files` documents them),
+written by :func:`write_run_folder` for ``uavpose run`` and ``uavpose demo`` alike.
 
-Written by :func:`uavpose.app.run.run_recording` into a fresh temporary folder that it renames at the
-end; every stamp is the recording's absolute time in seconds (``t0_ns`` + ``t_s``), printed
-exactly from int64 nanoseconds.
+The caller builds the folder under a temporary name and renames it at the end
+(:func:`uavpose.io.output_folder.output_folder`); every stamp is the recording's absolute time in
+seconds (``t0_ns`` + ``t_s``), printed exactly from int64 nanoseconds.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..config import Config, dump_yaml
-from ..dataset import Dataset
+from ..config import dump_yaml
 from ..errors import UavposeError
 from ..eval.run_files import INNOVATION_COLUMNS, SCALE_COLUMNS, SCALE_PAIR_COLUMNS, STATE_COLUMNS
-from ..eval.trajectory import Trajectory as EvalTrajectory
 from ..io.assemble import to_ns
 from ..io.atomic import atomic_open, atomic_write_text
 from ..io.trajectory import Trajectory, format_seconds, write_tum
-from ..pipeline import RunResult
+from ..pipeline import RunResult, scale_in_use
 
 HEALTH_FLAGS = ("imu_gap", "fusing", "replayed")
 
@@ -42,37 +42,25 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(json_safe(obj), indent=2) + "\n")
+def write_json(path: Path, obj: Any, strict: bool = True) -> None:
+    """``obj`` as indented JSON. ``strict``: non-finite floats as null (:func:`json_safe`) and a
+    final newline; else as Python's json writes them (NaN, Infinity), no final newline."""
+    if strict:
+        atomic_write_text(path, json.dumps(json_safe(obj), indent=2) + "\n")
+    else:
+        atomic_write_text(path, json.dumps(obj, indent=2))
 
 
 def _stamps(t_s: np.ndarray, t0_ns: int) -> list[str]:
     return [format_seconds(t) for t in to_ns(t_s, t0_ns).tolist()]
 
 
-def scale_in_use(res: RunResult) -> tuple[np.ndarray, np.ndarray]:
-    """The scale and its sigma the filter used at each output time (NaN before it was accepted),
-    from the estimator's log of applied values (the current VO segment's)."""
-    est = res.estimator
-    lam = np.full(len(res.t_s), np.nan)
-    sig = np.full(len(res.t_s), np.nan)
-    if est.scale_value is None or est.fusing_since_s is None:
-        return lam, sig
-    log = est.scale_log or [(est.fusing_since_s, est.scale_value, est.scale_sigma)]
-    times = np.array([t for t, _, _ in log])
-    idx = np.searchsorted(times, res.t_s, side="right") - 1
-    ok = (idx >= 0) & (res.t_s >= est.fusing_since_s)
-    lam[ok] = np.array([v for _, v, _ in log])[idx[ok]]
-    sig[ok] = np.array([v for _, _, v in log])[idx[ok]]
-    return lam, sig
-
-
 def write_states(path: Path, res: RunResult, t0_ns: int, replayed: np.ndarray | None = None) -> None:
-    """``states.csv``: STATE_COLUMNS then ``flag_imu_gap``, ``flag_fusing``."""
+    """``states.csv``: STATE_COLUMNS then ``flag_imu_gap``, ``flag_fusing``, ``flag_replayed``."""
     lam, sig_lam = scale_in_use(res)
-    fusing_since = res.estimator.fusing_since_s
+    fusing_since = res.scale.fusing_since_s
     fusing = np.zeros(len(res.t_s), bool) if fusing_since is None else res.t_s >= fusing_since
-    has_vo = res.estimator.counts["vo"].read > 0
+    has_vo = res.counts["vo"].read > 0
     phase = np.where(fusing | (not has_vo), "fuse", "scale")
     sd = res.sigma
     numeric = np.column_stack([res.p_WB, res.v_WB, res.q_WB, res.b_a, res.b_g, lam, sd[:, 0:3], sd[:, 3:6],
@@ -87,7 +75,7 @@ def write_states(path: Path, res: RunResult, t0_ns: int, replayed: np.ndarray | 
 
 
 def write_innovations(path: Path, res: RunResult, t0_ns: int) -> None:
-    recs = res.estimator.kf.innovations
+    recs = res.innovations
     with atomic_open(path) as f:
         f.write(",".join(INNOVATION_COLUMNS) + "\n")
         stamps = _stamps(np.array([r.t_s for r in recs]), t0_ns) if recs else []
@@ -96,40 +84,61 @@ def write_innovations(path: Path, res: RunResult, t0_ns: int) -> None:
 
 
 def write_scale(run_dir: Path, res: RunResult, t0_ns: int) -> None:
-    est = res.estimator.scale
+    """``scale.csv`` (the WLS after each used pair) and ``scale_pairs.csv`` (every pair)."""
+    sc = res.scale
     with atomic_open(run_dir / "scale.csv") as f:
         f.write(",".join(SCALE_COLUMNS) + "\n")
-        if est.history:
-            stamps = _stamps(np.array([h[0] for h in est.history]), t0_ns)
-            for t, (_, lam, sig, n) in zip(stamps, est.history):
+        if sc.history:
+            stamps = _stamps(np.array([h[0] for h in sc.history]), t0_ns)
+            for t, (_, lam, sig, n) in zip(stamps, sc.history):
                 f.write(f"{t},{lam:.10g},{sig:.6g},{n}\n")
-    w = iter(est.weights().tolist())
+    w = iter(sc.weights.tolist())
     with atomic_open(run_dir / "scale_pairs.csv") as f:
         f.write(",".join(SCALE_PAIR_COLUMNS) + "\n")
-        for p in est.pairs:
+        for p in sc.pairs:
             f.write(f"{p.z:.10g},{p.h:.10g},{next(w) if p.used else 0.0:.6g},{int(p.used)}\n")
 
 
-def write_run_folder(run_dir: Path, ds: Dataset, res: RunResult, cfg: Config, summary: dict,
-                     truth_W: EvalTrajectory | None, replayed: np.ndarray | None = None) -> None:
-    """Every file of the run folder into ``run_dir``; ``report.html`` last (a failure there is
-    recorded in ``summary.json``, the other files stay)."""
-    write_tum(Trajectory(res.t_s, res.p_WB, res.q_WB, ds.t0_ns), run_dir / "trajectory.tum")
-    write_states(run_dir / "states.csv", res, ds.t0_ns, replayed)
-    write_innovations(run_dir / "innovations.csv", res, ds.t0_ns)
-    write_scale(run_dir, res, ds.t0_ns)
-    atomic_write_text(run_dir / "config.yaml", dump_yaml(cfg))
-    if truth_W is not None:
-        write_tum(Trajectory(truth_W.t_s, truth_W.p, truth_W.q_wxyz, ds.t0_ns), run_dir / "groundtruth.tum")
-        write_json(run_dir / "metrics.json", {"table2": summary["metrics"]["table2"],
-                                              "ate_se3_rmse_m": summary["metrics"]["ate_se3_rmse_m"]})
-    summary["report"] = "report.html"
-    write_json(run_dir / "summary.json", summary)
+@dataclass(frozen=True)
+class RunFiles:
+    """What a run folder holds beside the :class:`~uavpose.pipeline.RunResult`'s own files."""
+
+    config: Any  # config.yaml: the resolved config (a config dataclass)
+    summary: dict  # summary.json
+    metrics: dict | None = None  # metrics.json, when there is a truth
+    groundtruth: Trajectory | None = None  # groundtruth.tum: the truth in W, on the recording's epoch
+    replayed: np.ndarray | None = None  # states.csv's flag_replayed (None: no row replayed)
+    report: str = "record"  # report.html: "record" (a failure noted in summary.json), "raise" or "skip"
+    strict_json: bool = True  # write_json's ``strict``; False keeps the demo's files as they were
+
+
+def write_run_folder(run_dir: Path, res: RunResult, t0_ns: int, files: RunFiles) -> None:
+    """Every file of the run folder into ``run_dir``; ``report.html`` last, from the files."""
+    write_tum(Trajectory(res.t_s, res.p_WB, res.q_WB, t0_ns), run_dir / "trajectory.tum")
+    if files.groundtruth is not None:
+        write_tum(files.groundtruth, run_dir / "groundtruth.tum")
+    write_states(run_dir / "states.csv", res, t0_ns, files.replayed)
+    write_innovations(run_dir / "innovations.csv", res, t0_ns)
+    write_scale(run_dir, res, t0_ns)
+    atomic_write_text(run_dir / "config.yaml", dump_yaml(files.config))
+    if files.metrics is not None:
+        write_json(run_dir / "metrics.json", files.metrics, files.strict_json)
+    if files.report == "record":
+        files.summary["report"] = "report.html"
+    write_json(run_dir / "summary.json", files.summary, files.strict_json)
+    if files.report != "skip":
+        _write_report(run_dir, files)
+
+
+def _write_report(run_dir: Path, files: RunFiles) -> None:
     from ..eval.report import write_report
 
+    if files.report == "raise":
+        write_report(run_dir)
+        return
     try:
         write_report(run_dir)
     except UavposeError as e:
-        summary["report"] = None
-        summary["report_error"] = str(e)
-        write_json(run_dir / "summary.json", summary)
+        files.summary["report"] = None
+        files.summary["report_error"] = str(e)
+        write_json(run_dir / "summary.json", files.summary, files.strict_json)

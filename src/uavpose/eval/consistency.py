@@ -222,3 +222,57 @@ def nis_summary(records: Iterable[Any], prob: float = 0.95, gate_probability: fl
             row["mean_inside"] = bool(row["bounds"][0] <= row["mean_nis"] <= row["bounds"][1])
         out[kind] = row
     return out
+
+
+def anees_over_matched_runs(series: list[Mapping[str, Any]], dof: int, prob: float = 0.95) -> dict:
+    """:func:`anees_over_runs` on one ``{"t_s", "values"}`` series per run, matched by time to 1 ms
+    (without the per-time averages)."""
+    grid = sorted({round(t, 3) for s in series for t in s["t_s"]})
+    col = {t: j for j, t in enumerate(grid)}
+    v = np.full((len(series), len(grid)), np.nan)
+    for i, s in enumerate(series):
+        for t, x in zip(s["t_s"], s["values"]):
+            v[i, col[round(t, 3)]] = x
+    r = anees_over_runs(v, dof, prob)
+    return {k: r[k] for k in ("dof", "runs", "times", "bounds_full", "fraction_inside", "fraction_below", "fraction_above", "mean")}
+
+
+def consistency_over_runs(per_run: list[Mapping[str, Any]], prob: float = 0.95,
+                          gate_probability: float | None = None) -> dict:
+    """Filter consistency averaged over runs, by Bar-Shalom's N-run check: at each snapshot time
+    (NEES) or update time (NIS) the runs' average against chi-square(dof N)/N, and the fraction of
+    times inside (about ``prob`` for a consistent filter). The NIS is also pooled per update type
+    over all runs and times (a consistent filter's innovations are white, so the pooled mean is a
+    sharper check), against the interval of a chi-square cut at the filter's gate
+    (``gate_probability``: only accepted updates are counted). Matched by time to 1 ms.
+
+    Each run: ``pose_nees`` and ``state_nees`` (``{"t_s", "values"}``, optional), ``nis`` (the
+    rows of :func:`nis_summary`) and ``nis_series`` (per update type ``{"t_s", "values"}`` of the
+    accepted NIS, optional)."""
+    out: dict = {}
+    for key, dof in (("pose_nees", 6), ("state_nees", 15)):
+        series = [m[key] for m in per_run if key in m]
+        if len(series) == len(per_run):
+            out[key] = anees_over_matched_runs(series, dof, prob)
+    out["nis"] = _pooled_nis(per_run, prob, gate_probability)
+    return out
+
+
+def _pooled_nis(per_run: list[Mapping[str, Any]], prob: float, gate_probability: float | None) -> dict:
+    """Per update type: the accepted NIS pooled over the runs, and over time by the N-run check."""
+    nis: dict = {}
+    for m in per_run:
+        for kind, row in m["nis"].items():
+            if "mean_nis" in row:
+                acc = nis.setdefault(kind, {"dof": row["dof"], "accepted": 0, "gated": 0, "sum": 0.0})
+                acc["accepted"] += row["accepted"]
+                acc["gated"] += row["gated"]
+                acc["sum"] += row["mean_nis"] * row["accepted"]
+    for kind, acc in nis.items():
+        mean = acc.pop("sum") / acc["accepted"]
+        lo, hi = gated_chi2_bounds(acc["dof"], acc["accepted"], prob, gate_probability)
+        acc |= {"mean_nis": mean, "bounds": [lo, hi], "mean_inside": bool(lo <= mean <= hi)}
+        series = [m["nis_series"][kind] for m in per_run if kind in m.get("nis_series", {})]
+        if len(series) == len(per_run):
+            acc["over_runs"] = anees_over_matched_runs(series, acc["dof"], prob)
+    return nis

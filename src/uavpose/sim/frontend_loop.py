@@ -9,7 +9,8 @@ rate, lazily, one at a time; :func:`run_frontend` pushes them through
 emulator's. :func:`vo_alone_accuracy` scores the VO alone (Sim(3)-aligned ATE against the true
 camera poses, as a fraction of the path). :func:`write_asl_with_images` writes a simulated
 recording with its frames in ``cam0/`` (EuRoC layout), streaming the PNGs;
-:func:`vo_from_images` runs the front end on a dataset's own images (``uavpose run``).
+:func:`~uavpose.vo.images.vo_from_images` (the front end on a dataset's own images, ``uavpose run``) lives
+in :mod:`uavpose.vo.images` and is re-exported here.
 
 The rendered world (:func:`uavpose.sim.render.make_world`) has its ground at ``z = 0``; the
 simulation's W has its origin at the body at alignment and the ground at ``meta["ground_z_m"]``, so
@@ -28,7 +29,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ..dataset import CameraModel, Dataset, ImageStream, VoStream
+from ..dataset import CameraModel, Dataset, VoStream
 from ..errors import InputError
 from ..eval.alignment import Alignment, align
 from ..eval.metrics import ate
@@ -38,6 +39,7 @@ from ..io.output_folder import output_folder
 from ..io.png import encode_png_gray
 from .render import World, make_world, render_frame
 from ..vo import VoConfig, run_vo
+from ..vo.images import vo_from_images
 
 _STREAM_RENDER = 5  # the renderer's noise generator: SeedSequence([seed, 5]) (the sensors use 1-4)
 
@@ -243,19 +245,6 @@ def write_asl_with_images(ds: Dataset, path: str | Path, cfg: FrontendConfig | N
     with output_folder(path, overwrite=overwrite) as tmp:
         write(tmp)
     return {"frames": len(lines) - 1, "imu": len(ds.imu), "vo": len(ds.vo) if ds.vo is not None else 0}
-
-
-def vo_from_images(images: ImageStream, camera: CameraModel, config: VoConfig | None = None) -> tuple[VoStream, dict]:
-    """The front end over a dataset's own frames (paths or in-memory), on the dataset's clock."""
-    from ..vo.run import image_frames
-
-    if images.paths is not None:
-        t_ns = np.round((images.t_s - images.t_s[0]) * 1e9).astype(np.int64)
-        t_first = float(images.t_s[0])
-        frames = ((t_first + t, img) for t, img in image_frames([Path(p) for p in images.paths], t_ns))
-    else:
-        frames = zip(images.t_s.tolist(), images.frames)
-    return run_vo(frames, camera, config)
 
 
 def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
