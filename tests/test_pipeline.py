@@ -255,7 +255,7 @@ def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_
     """scale.max_rel_sigma out of reach (as for a VO that initializes late in the take-off): with
     accept_after_s the VO is fused from a few seconds after the climb's last pair, with the
     take-off's lambda as it is, and the summary says so; without it the VO is never fused."""
-    from uavpose.app.run import scale_summary
+    from uavpose.app.summary import scale_summary
 
     ds = simulate("short-flight", 0)
     out = {}

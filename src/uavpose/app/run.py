@@ -39,15 +39,15 @@ from ..align import StaticWindow, find_static_window
 from ..config import Config, load_yaml
 from ..dataset import Calibration, Dataset, RangeStream, VoStream
 from ..errors import InputError
-from ..geometry import quat_to_rot, rots_to_rpy
 from ..io import read_dataset, read_trajectory
 from ..io.assemble import to_seconds
 from ..io.output_folder import output_folder
 from ..io.trajectory import Trajectory
 from ..io.truth import truth_from_file
-from ..pipeline import RunResult, replay_scale_phase, run_pipeline
+from ..pipeline import replay_scale_phase, run_pipeline
 from .run_folder import RunFiles, write_run_folder
 from .scoring import recording_scores, truth_in_world
+from .summary import run_summary
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -174,60 +174,6 @@ def range_axis_from_gravity(ds: Dataset, window: StaticWindow) -> np.ndarray:
     return T
 
 
-def stream_summary(ds: Dataset, res: RunResult) -> dict:
-    """Per stream: the reader's row counts and what the filter did with each sample.
-
-    ``read`` = samples in the dataset = used + gated + unused + late + dropped. Samples at or
-    before the filter's start (alignment window and before) count as ``unused`` and also as
-    ``before_filter``, except the IMU's window samples, which the alignment used."""
-    k_start = len(ds.imu) - len(res.t_s)
-    t_start = float(ds.imu.t_s[k_start - 1]) if k_start > 0 else -np.inf  # the filter's start time
-    reports = ds.meta.get("read_report", {})
-    out: dict = {}
-    n_imu = len(ds.imu)
-    n_before_window = int(np.searchsorted(ds.imu.t_s, res.alignment.window.t_start_s))
-    out["imu"] = {"read": n_imu, "used": n_imu - n_before_window, "gated": 0, "unused": n_before_window,
-                  "late": 0, "dropped": 0, "used_alignment": n_imu - n_before_window - res.counts["imu"].used}
-    for name in ("range", "vo", "mag"):
-        stream = getattr(ds, name)
-        if stream is None:
-            continue
-        c = res.counts[name]
-        before = len(stream) - c.read if name != "vo" else 0
-        out[name] = {"read": len(stream), "used": c.used, "gated": c.gated, "unused": c.unused + before,
-                     "late": c.late, "dropped": c.dropped, "before_filter": int((stream.t_s <= t_start).sum())}
-    for key, rep in reports.items():
-        name = {"imu0": "imu", "range0": "range", "vo0": "vo", "mag0": "mag", "state_groundtruth_estimate0": "truth",
-                "cam0": "images"}.get(key, key)
-        out.setdefault(name, {})["file"] = {k: rep[k] for k in ("rows", "used", "malformed", "duplicate", "backwards", "gaps") if k in rep}
-    return out
-
-
-def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
-    """The window (dataset seconds, seconds since the first IMU stamp) and the aligned state."""
-    w = res.alignment.window
-    imu0 = float(ds.imu.t_s[0])
-    R = quat_to_rot(res.q_WB[0])
-    rpy = np.degrees(rots_to_rpy(R[None])[0])
-    sd = res.sigma[0]
-    return {"window_s": [w.t_start_s, w.t_end_s], "window_since_first_imu_s": [w.t_start_s - imu0, w.t_end_s - imu0],
-            "roll_deg": float(rpy[0]), "pitch_deg": float(rpy[1]), "yaw_deg": float(rpy[2]),
-            "q_WB": res.q_WB[0].tolist(), "b_a_m_s2": res.b_a[0].tolist(), "b_g_rad_s": res.b_g[0].tolist(),
-            "sigma_theta_deg": np.degrees(sd[3:6]).tolist(), "sigma_b_a_m_s2": sd[9:12].tolist(),
-            "sigma_b_g_rad_s": sd[12:15].tolist(), "used_magnetometer": res.alignment.used_magnetometer,
-            "yaw_source": "magnetometer" if res.alignment.used_magnetometer else "none: W's yaw is the body's at alignment"}
-
-
-def scale_summary(res: RunResult) -> dict:
-    """The scale in use (or the WLS one while not accepted), its pairs and when fusion began."""
-    sc = res.scale
-    lam, sig = sc.estimate
-    return {"estimate": sc.value if sc.value is not None else (lam if np.isfinite(lam) else None),
-            "sigma": float(sig) if np.isfinite(sig) else None, "pairs": sc.n_used,
-            "pairs_total": len(sc.pairs), "accepted": sc.accepted,
-            "accepted_wide": sc.accepted_wide, "fusing_since_s": sc.fusing_since_s}
-
-
 def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | None = None,
                   gt: str | Path | None = None, range_path: str | Path | None = None,
                   config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
@@ -262,7 +208,7 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
         range_axis = "gravity in the static window (+z_R = -f/|f|, lever arm zero)"
     causal = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
     res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
-    summary = _summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
+    summary = run_summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
     mask = replayed.pop("mask") if replayed else None
     summary["replay"] = replayed or {"replayed": False}
     if frontend is not None:
@@ -319,24 +265,5 @@ def _with_range(ds: Dataset, range_path: str | Path) -> Dataset:
     return ds
 
 
-def _summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source: str, range_axis: str,
-             align_window) -> dict:
-    sim = sorted(set(ds.meta.get("simulated_streams", [])))
-    return {
-        "dataset": ds.name, "t0_ns": int(ds.t0_ns), "sources": sources,
-        "time": "files carry absolute seconds t0_ns*1e-9 + t_s; t_s below: seconds since t0_ns",
-        "simulated_streams": sim,
-        "SIMULATED": ", ".join(f"{s} SIMULATED" for s in sim) if sim else "none",
-        "output": {"poses": int(len(res.t_s)), "rate_hz": float(1.0 / np.mean(np.diff(res.t_s))) if len(res.t_s) > 1 else 0.0,
-                   "imu_gaps": int(res.imu_gap.sum())},
-        "streams": stream_summary(ds, res),
-        "alignment": {**alignment_summary(res, ds, cfg), "window_given": align_window is not None},
-        "scale": scale_summary(res),
-        "range_axis": range_axis if ds.range is not None else None,
-        "imu_noise_source": imu_source,
-        "updates": {k: vars(v) for k, v in res.update_counts.items()},
-    }
-
-
 __all__ = ["run_recording", "vo_from_file", "frontend_vo", "range_from_folder", "resolve_config",
-           "range_axis_from_gravity", "read_calibration", "read_camera_extrinsic", "scale_summary"]
+           "range_axis_from_gravity", "read_calibration", "read_camera_extrinsic"]

@@ -111,6 +111,10 @@ class RunFiles:
     report: str = "record"  # report.html: "record" (a failure noted in summary.json), "raise" or "skip"
     strict_json: bool = True  # write_json's ``strict``; False keeps the demo's files as they were
 
+    def __post_init__(self) -> None:
+        if self.report not in ("record", "raise", "skip"):
+            raise ValueError(f"RunFiles.report: expected 'record', 'raise' or 'skip', got {self.report!r}")
+
 
 def write_run_folder(run_dir: Path, res: RunResult, t0_ns: int, files: RunFiles) -> None:
     """Every file of the run folder into ``run_dir``; ``report.html`` last, from the files."""

@@ -1,0 +1,88 @@
+"""``summary.json`` of ``uavpose run``: what each stream gave and the filter did with it, the
+alignment, the scale and the update counts (conventions in :mod:`uavpose.app.run`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import Config
+from ..dataset import Dataset
+from ..geometry import quat_to_rot, rots_to_rpy
+from ..pipeline import RunResult
+
+
+def stream_summary(ds: Dataset, res: RunResult) -> dict:
+    """Per stream: the reader's row counts and what the filter did with each sample.
+
+    ``read`` = samples in the dataset = used + gated + unused + late + dropped. Samples at or
+    before the filter's start (alignment window and before) count as ``unused`` and also as
+    ``before_filter``, except the IMU's window samples, which the alignment used."""
+    k_start = len(ds.imu) - len(res.t_s)
+    t_start = float(ds.imu.t_s[k_start - 1]) if k_start > 0 else -np.inf  # the filter's start time
+    reports = ds.meta.get("read_report", {})
+    out: dict = {}
+    n_imu = len(ds.imu)
+    n_before_window = int(np.searchsorted(ds.imu.t_s, res.alignment.window.t_start_s))
+    out["imu"] = {"read": n_imu, "used": n_imu - n_before_window, "gated": 0, "unused": n_before_window,
+                  "late": 0, "dropped": 0, "used_alignment": n_imu - n_before_window - res.counts["imu"].used}
+    for name in ("range", "vo", "mag"):
+        stream = getattr(ds, name)
+        if stream is None:
+            continue
+        c = res.counts[name]
+        before = len(stream) - c.read if name != "vo" else 0
+        out[name] = {"read": len(stream), "used": c.used, "gated": c.gated, "unused": c.unused + before,
+                     "late": c.late, "dropped": c.dropped, "before_filter": int((stream.t_s <= t_start).sum())}
+    for key, rep in reports.items():
+        name = {"imu0": "imu", "range0": "range", "vo0": "vo", "mag0": "mag", "state_groundtruth_estimate0": "truth",
+                "cam0": "images"}.get(key, key)
+        out.setdefault(name, {})["file"] = {k: rep[k] for k in ("rows", "used", "malformed", "duplicate", "backwards", "gaps") if k in rep}
+    return out
+
+
+def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
+    """The window (dataset seconds, seconds since the first IMU stamp) and the aligned state."""
+    w = res.alignment.window
+    imu0 = float(ds.imu.t_s[0])
+    R = quat_to_rot(res.q_WB[0])
+    rpy = np.degrees(rots_to_rpy(R[None])[0])
+    sd = res.sigma[0]
+    return {"window_s": [w.t_start_s, w.t_end_s], "window_since_first_imu_s": [w.t_start_s - imu0, w.t_end_s - imu0],
+            "roll_deg": float(rpy[0]), "pitch_deg": float(rpy[1]), "yaw_deg": float(rpy[2]),
+            "q_WB": res.q_WB[0].tolist(), "b_a_m_s2": res.b_a[0].tolist(), "b_g_rad_s": res.b_g[0].tolist(),
+            "sigma_theta_deg": np.degrees(sd[3:6]).tolist(), "sigma_b_a_m_s2": sd[9:12].tolist(),
+            "sigma_b_g_rad_s": sd[12:15].tolist(), "used_magnetometer": res.alignment.used_magnetometer,
+            "yaw_source": "magnetometer" if res.alignment.used_magnetometer else "none: W's yaw is the body's at alignment"}
+
+
+def scale_summary(res: RunResult) -> dict:
+    """The scale in use (or the WLS one while not accepted), its pairs and when fusion began."""
+    sc = res.scale
+    lam, sig = sc.estimate
+    return {"estimate": sc.value if sc.value is not None else (lam if np.isfinite(lam) else None),
+            "sigma": float(sig) if np.isfinite(sig) else None, "pairs": sc.n_used,
+            "pairs_total": len(sc.pairs), "accepted": sc.accepted,
+            "accepted_wide": sc.accepted_wide, "fusing_since_s": sc.fusing_since_s}
+
+
+def run_summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source: str, range_axis: str,
+                align_window) -> dict:
+    """``summary.json`` of a run without its replay, front end and truth blocks (:mod:`uavpose.app.run`)."""
+    sim = sorted(set(ds.meta.get("simulated_streams", [])))
+    return {
+        "dataset": ds.name, "t0_ns": int(ds.t0_ns), "sources": sources,
+        "time": "files carry absolute seconds t0_ns*1e-9 + t_s; t_s below: seconds since t0_ns",
+        "simulated_streams": sim,
+        "SIMULATED": ", ".join(f"{s} SIMULATED" for s in sim) if sim else "none",
+        "output": {"poses": int(len(res.t_s)), "rate_hz": float(1.0 / np.mean(np.diff(res.t_s))) if len(res.t_s) > 1 else 0.0,
+                   "imu_gaps": int(res.imu_gap.sum())},
+        "streams": stream_summary(ds, res),
+        "alignment": {**alignment_summary(res, ds, cfg), "window_given": align_window is not None},
+        "scale": scale_summary(res),
+        "range_axis": range_axis if ds.range is not None else None,
+        "imu_noise_source": imu_source,
+        "updates": {k: vars(v) for k, v in res.update_counts.items()},
+    }
+
+
+__all__ = ["alignment_summary", "run_summary", "scale_summary", "stream_summary"]
