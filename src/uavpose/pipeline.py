@@ -47,6 +47,8 @@ class EventKind(IntEnum):
 
 
 class MeasurementEvent(NamedTuple):
+    """One measurement of the event loop, at the time the filter takes it."""
+
     t_s: float
     kind: EventKind
     index: int  # row in the stream
@@ -69,7 +71,7 @@ class ScaleRecord:
     fusing_since_s: float | None  # time of the first VO pose fused; None: never
 
     @property
-    def estimate(self) -> tuple[float, float]:
+    def value_or_wls(self) -> tuple[float, float]:
         """``(lambda, sigma)`` in use, or the WLS one while not accepted."""
         return self.wls if self.value is None else (self.value, self.sigma)
 

@@ -76,7 +76,7 @@ def simulation_scores(ds: Dataset, res: RunResult) -> dict:
     simulator's, the output rate, the update and stream counts, and :func:`run_consistency`."""
     out = table2_scores(res, truth_trajectory(ds.truth))
     sc = res.scale
-    lam, sig = sc.estimate
+    lam, sig = sc.value_or_wls
     out["scale"] = {"estimate": float(lam), "truth": ds.meta.get("scale_truth"), "sigma": float(sig), "pairs": sc.n_used,
                     "accepted": sc.accepted, "accepted_wide": sc.accepted_wide}
     dt = np.diff(res.t_s)

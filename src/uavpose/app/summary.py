@@ -58,7 +58,7 @@ def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
 def scale_summary(res: RunResult) -> dict:
     """The scale in use (or the WLS one while not accepted), its pairs and when fusion began."""
     sc = res.scale
-    lam, sig = sc.estimate
+    lam, sig = sc.value_or_wls
     return {"estimate": sc.value if sc.value is not None else (lam if np.isfinite(lam) else None),
             "sigma": float(sig) if np.isfinite(sig) else None, "pairs": sc.n_used,
             "pairs_total": len(sc.pairs), "accepted": sc.accepted,
