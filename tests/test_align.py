@@ -128,8 +128,8 @@ def test_fine_alignment_attitude_and_gyro_bias() -> None:
     assert bg_err[2] < 3.0 * bg_sigma[2]
     # the window is half-open [t_start, t_end): the filter sits at the last sample before t_end
     assert kf.t_s == imu.t_s[np.searchsorted(imu.t_s, 10.0) - 1]
-    assert kf.counts["zupt"].accepted > 100 and kf.counts["mag_heading"].accepted > 50
-    assert kf.counts["mag_heading"].gated == 0
+    assert kf.counts["zupt"]["accepted"] > 100 and kf.counts["mag_heading"]["accepted"] > 50
+    assert kf.counts["mag_heading"]["gated"] == 0
     np.testing.assert_allclose(kf.x.p_WB, 0.0, atol=1e-4)
     np.testing.assert_allclose(kf.x.v_WB, 0.0, atol=1e-3)
 

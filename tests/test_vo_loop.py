@@ -80,6 +80,7 @@ def test_tiled_ground_repeats_every_extent_and_samples_bilinearly():
     assert a.std() > 10 and np.abs(a.astype(int) - b).max() <= 1
 
 
+@pytest.mark.slow
 def test_frames_are_rendered_lazily_and_deterministically(short):
     idx = frame_indices(short, FrontendConfig())[:3]
     gen = render_frames(short, idx=idx)
@@ -99,6 +100,7 @@ def takeoff_vo(short):
     return run_frontend(short, FrontendConfig(), idx=idx)
 
 
+@pytest.mark.slow
 def test_frontend_tracks_the_takeoff_accurately(short, takeoff_vo):
     stream, summary = takeoff_vo
     assert summary["frames_read"] == 100 and summary["lost"] == 0 and summary["segments"] == 1
@@ -113,9 +115,9 @@ def test_frontend_stream_feeds_the_pipeline(short, takeoff_vo):
     stream, _ = takeoff_vo
     ds = dataclasses.replace(short, vo=stream)
     res = run_pipeline(ds)
-    c = res.estimator.counts["vo"]
+    c = res.counts["vo"]
     assert c.read == len(stream) and c.dropped == 0
-    assert res.estimator.scale.n_used >= 3  # height pairs of the climb from the real VO
+    assert res.scale.n_used >= 3  # height pairs of the climb from the real VO
 
 
 def test_frontend_dataset_replaces_the_emulator(short, monkeypatch):
@@ -132,6 +134,7 @@ def test_frontend_dataset_replaces_the_emulator(short, monkeypatch):
     assert set(ds.vo.t_s) <= set(np.round(short.truth.t_s[cut], 9))
 
 
+@pytest.mark.slow
 def test_images_on_disk_in_the_asl_layout(short, tmp_path):
     cfg = FrontendConfig(rate_hz=2.0)
     n = write_asl_with_images(short, tmp_path / "rec", cfg)
@@ -148,6 +151,7 @@ def test_images_on_disk_in_the_asl_layout(short, tmp_path):
         write_asl_with_images(short, tmp_path / "rec", cfg)
 
 
+@pytest.mark.slow
 def test_run_uses_the_frontend_on_in_memory_frames(short):
     idx = frame_indices(short, FrontendConfig())[:60]
     frames = list(render_frames(short, idx=idx))
@@ -159,6 +163,7 @@ def test_run_uses_the_frontend_on_in_memory_frames(short):
         frontend_vo(dataclasses.replace(short, vo=None, images=None))
 
 
+@pytest.mark.slow
 def test_cli_vo_on_a_folder_of_images(short, tmp_path, capsys):
     idx = frame_indices(short, FrontendConfig())[:50]
     folder = tmp_path / "imgs"

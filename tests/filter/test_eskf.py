@@ -172,7 +172,7 @@ def test_update_joseph_equals_standard_form_then_inject_and_reset() -> None:
     dx = K @ r
     J = reset_jacobian(dx[Idx.theta])
     rec = kf.update(r, H, R, kind="test")
-    assert rec.accepted and kf.counts["test"].accepted == 1 and kf.counts["test"].gated == 0
+    assert rec.accepted and kf.counts["test"]["accepted"] == 1 and kf.counts["test"]["gated"] == 0
     np.testing.assert_allclose(rec.nis, r @ np.linalg.solve(S, r), rtol=1e-10)
     np.testing.assert_allclose(kf.P, J @ standard @ J.T, rtol=0, atol=1e-12 * np.abs(P).max())
     np.testing.assert_allclose(kf.P, kf.P.T, rtol=0, atol=0)
@@ -190,7 +190,7 @@ def test_gate_threshold_is_the_chi2_quantile(factor: float, accepted: bool) -> N
     snap = _snapshot(kf)
     rec = kf.update(r, H, R, kind="vo")
     assert rec.accepted is accepted
-    assert (kf.counts["vo"].accepted, kf.counts["vo"].gated) == ((1, 0) if accepted else (0, 1))
+    assert (kf.counts["vo"]["accepted"], kf.counts["vo"]["gated"]) == ((1, 0) if accepted else (0, 1))
     if not accepted:
         _assert_unchanged(kf, snap)
 
@@ -200,13 +200,13 @@ def test_huge_residual_is_gated_and_state_untouched_unless_gating_off() -> None:
     snap = _snapshot(kf)
     rec = kf.update(np.full(4, 1e3), H, R, kind="range")
     assert not rec.accepted and rec.nis > 1e4
-    assert kf.counts["range"].gated == 1 and kf.counts["range"].accepted == 0
+    assert kf.counts["range"]["gated"] == 1 and kf.counts["range"]["accepted"] == 0
     assert kf.innovations[-1] is rec
     _assert_unchanged(kf, snap)
     kf.update(np.full(4, 1e-3), H, R, kind="mag")  # counted per kind
-    assert kf.counts["mag"].accepted == 1 and kf.counts["range"].accepted == 0
+    assert kf.counts["mag"]["accepted"] == 1 and kf.counts["range"]["accepted"] == 0
     rec = kf.update(np.full(4, 1e3), H, R, kind="range", gate=False)
-    assert rec.accepted and kf.counts["range"].accepted == 1
+    assert rec.accepted and kf.counts["range"]["accepted"] == 1
 
 
 @pytest.mark.parametrize("which", ["r", "H", "R"])
@@ -220,7 +220,7 @@ def test_non_finite_inputs_refused_state_unchanged(which: str, bad: float) -> No
     with pytest.raises(FilterError, match=f"non-finite {which}"):
         kf.update(args["r"], args["H"], args["R"], kind="vo")
     _assert_unchanged(kf, snap)
-    assert "vo" not in kf.counts or (kf.counts["vo"].accepted, kf.counts["vo"].gated) == (0, 0)
+    assert "vo" not in kf.counts or (kf.counts["vo"]["accepted"], kf.counts["vo"]["gated"]) == (0, 0)
 
 
 def test_non_positive_definite_S_refused_state_unchanged() -> None:
@@ -254,7 +254,10 @@ def test_names_that_moved_are_still_importable_from_eskf() -> None:
         assert getattr(eskf, name) is getattr(propagation, name)
     assert eskf.AugBlock is augmented.AugBlock
     assert eskf.Innovation(kind="x", t_s=0.0, r=np.zeros(2), S=np.eye(2), nis=0.0, accepted=True).dof == 2
-    assert (eskf.UpdateCounts().accepted, eskf.UpdateCounts().gated) == (0, 0)
+    recs = [eskf.Innovation(kind=k, t_s=0.0, r=np.zeros(1), S=np.eye(1), nis=0.0, accepted=a)
+            for k, a in (("vo", True), ("range", False), ("vo", False), ("vo", True))]
+    assert eskf.update_counts(recs) == {"vo": {"accepted": 2, "gated": 1}, "range": {"accepted": 0, "gated": 1}}
+    assert list(eskf.update_counts(recs)) == ["vo", "range"]  # in the order they first occur
 
 
 # ---------------------------------------------------------------- predict input contract

@@ -127,6 +127,7 @@ def test_vo_alone_rmse_of_seed_0_is_close_to_the_papers_orb_slam_row():
         assert r[key] == pytest.approx(paper, rel=0.25), (key, r[key], paper)
 
 
+@pytest.mark.slow
 def test_vo_alone_rmse_matches_the_papers_orb_slam_row_over_10_seeds():
     rows = [vo_alone_rmse(simulate("paper-outdoor", s)) for s in range(10)]
     for key, paper in PAPER_ORB_SLAM.items():

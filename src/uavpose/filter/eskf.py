@@ -36,7 +36,7 @@ from .propagation import core_step, covariance_step, discretize, error_jacobians
 from .state import Idx, NominalState, check_unit_quaternion, inject, reset_jacobian
 
 __all__ = [
-    "AugBlock", "Eskf", "Idx", "Innovation", "NominalState", "UpdateCounts", "check_unit_quaternion",
+    "AugBlock", "Eskf", "Idx", "Innovation", "NominalState", "check_unit_quaternion", "update_counts",
     "covariance_step", "discretize", "error_jacobians", "inject", "noise_psd", "reset_jacobian",
 ]
 
@@ -57,10 +57,14 @@ class Innovation:
         return len(self.r)
 
 
-@dataclass
-class UpdateCounts:
-    accepted: int = 0
-    gated: int = 0
+def update_counts(innovations) -> dict[str, dict[str, int]]:
+    """Per update type, in the order they first occur: ``{"accepted": n, "gated": m}``, counted
+    from the innovation records (the one bookkeeping of the updates)."""
+    out: dict[str, dict[str, int]] = {}
+    for rec in innovations:
+        c = out.setdefault(rec.kind, {"accepted": 0, "gated": 0})
+        c["accepted" if rec.accepted else "gated"] += 1
+    return out
 
 
 def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
@@ -98,7 +102,6 @@ class Eskf:
     gravity_m_s2: float = 9.81
     gate_probability: float = 0.999
     prev: Increments = field(default_factory=Increments.zero)
-    counts: dict[str, UpdateCounts] = field(default_factory=dict)
     innovations: list[Innovation] = field(default_factory=list)
     imu_gaps: int = 0
     aug: list[AugBlock] = field(default_factory=list, init=False)  # states after the 15 core ones (Eskf.add_block)
@@ -262,11 +265,12 @@ class Eskf:
                 raise FilterError(f"{kind}: non-finite {name}")
         return r, H, R
 
-    def _record(self, counts: UpdateCounts, kind: str, r: np.ndarray, S: np.ndarray, nis: float, accepted: bool) -> Innovation:
-        if accepted:
-            counts.accepted += 1
-        else:
-            counts.gated += 1
+    @property
+    def counts(self) -> dict[str, dict[str, int]]:
+        """Per update type, how many were accepted and gated (:func:`update_counts`)."""
+        return update_counts(self.innovations)
+
+    def _record(self, kind: str, r: np.ndarray, S: np.ndarray, nis: float, accepted: bool) -> Innovation:
         rec = Innovation(kind, self.t_s, r, S, nis, accepted)
         self.innovations.append(rec)
         return rec
@@ -287,9 +291,8 @@ class Eskf:
         except np.linalg.LinAlgError:
             raise FilterError(f"{kind}: innovation covariance S is not positive definite") from None
         nis = float(r @ scipy.linalg.cho_solve(cho, r, check_finite=False))
-        counts = self.counts.setdefault(kind, UpdateCounts())
         if gate and nis > self.gate(len(r)):
-            return self._record(counts, kind, r, S, nis, False)
+            return self._record(kind, r, S, nis, False)
         K = scipy.linalg.cho_solve(cho, ph.T, check_finite=False).T
         dx = K @ r
         ikh = np.eye(n) - K @ H
@@ -302,4 +305,4 @@ class Eskf:
         self.x = inject(self.x, dx[:Idx.N])
         self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx))
         self.P = P
-        return self._record(counts, kind, r, S, nis, True)
+        return self._record(kind, r, S, nis, True)
