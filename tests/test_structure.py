@@ -108,7 +108,8 @@ def test_code_for_real_recordings_never_imports_the_simulator(package):
 
 
 def test_running_a_recording_loads_no_simulator_module():
-    code = "import sys, uavpose.app.run; print([m for m in sys.modules if m.startswith('uavpose.sim')])"
+    code = ("import sys, uavpose.app.run, uavpose.io.truth, uavpose.vo.images, uavpose.eval.report; "
+            "print([m for m in sys.modules if m.startswith('uavpose.sim')])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

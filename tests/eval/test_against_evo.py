@@ -89,6 +89,7 @@ RPE_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delta,unit,all_pairs", RPE_CASES)
 @pytest.mark.parametrize("method", ["se3", "sim3"])
 def test_rpe_matches_evo(pair, method, delta, unit, all_pairs):

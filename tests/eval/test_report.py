@@ -58,6 +58,7 @@ class TestFullRun:
         assert "gate_probability: 0.999" in html
         assert "imu_gap" in html and "fuse" in html
 
+    @pytest.mark.slow
     def test_context_counts(self, tmp_path):
         ctx = build_context(write_run_dir(tmp_path / "r"))
         streams = next(s for s in ctx["sections"] if s["id"] == "streams")

@@ -91,6 +91,7 @@ def _read_corrupted_asl(base: Path, rel: str, data: bytes) -> None:
         OUTCOMES.setdefault(rel, []).append("read")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rel", ASL_FILES)
 def test_asl_file_corruption(base, rel):
     original = (base / "mav0" / rel).read_bytes()

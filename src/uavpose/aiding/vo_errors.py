@@ -122,7 +122,7 @@ class VoErrorStates:
         That variance adds across the track, where the VO's error is millimetres: without it a
         degree of heading in a turn is a many-sigma residual and the VO is gated out. The angle
         times the along-track error is a product of two Gaussians: the innovation has the right
-        variance but heavier tails than a Gaussian (tests/test_demo.py shows it)."""
+        variance but heavier tails than a Gaussian (tests/app/test_demo.py shows it)."""
         travel = horizontal_travel(kf.x.v_WB)
         if travel is None:
             return None

@@ -125,7 +125,7 @@ class VoSimConfig:
     level, a Gauss-Markov process over that much forward travel (TRACK_LENGTH_M), kept in the map
     as the camera turns. White, it lies along the true direction of travel, which a filter knows
     only to about a degree, and the leak across the track is a product of two Gaussians no EKF
-    matches (tests/test_demo.py); smooth, a filter carries it as a state. The first pose is exact
+    matches (tests/app/test_demo.py); smooth, a filter carries it as a state. The first pose is exact
     (V is defined by it; ORB-SLAM outputs the identity there).
     Split between fast and slow error, from the paper itself: its fusion removed 27 % of the VO's
     y error variance (1 - (0.995/1.167)^2) and none of x (fused x 0.495 > ORB-SLAM 0.473), so

@@ -111,6 +111,7 @@ def test_frontend_tracks_the_takeoff_accurately(short, takeoff_vo):
     assert summary["fps"] > 0 and summary["render_ms_mean"] > 0
 
 
+@pytest.mark.slow
 def test_frontend_stream_feeds_the_pipeline(short, takeoff_vo):
     stream, _ = takeoff_vo
     ds = dataclasses.replace(short, vo=stream)
@@ -120,6 +121,7 @@ def test_frontend_stream_feeds_the_pipeline(short, takeoff_vo):
     assert res.scale.n_used >= 3  # height pairs of the climb from the real VO
 
 
+@pytest.mark.slow
 def test_frontend_dataset_replaces_the_emulator(short, monkeypatch):
     import uavpose.sim.frontend_loop as vl
 

@@ -21,7 +21,7 @@ from uavpose.io.trajectory import Trajectory
 from uavpose.io.trajectory import write_tum as write_tum_file
 from uavpose.app.run import range_axis_from_gravity, run_recording, vo_from_file
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 V101 = DATA / "euroc_V1_01"
 needs_data = pytest.mark.skipif(not V101.is_dir(), reason=f"real data folder {V101} absent")
 VO_FACTOR = 5.0  # the synthetic monocular stand-in: ORB-SLAM2 stereo (metric) divided by this
@@ -194,14 +194,3 @@ def test_cli_run_and_augment_small(tmp_path, capsys):
     assert "exists already" in msg
     msg = _cli_error(["augment", str(tmp_path / "rec"), "--out", str(tmp_path / "aug"), "--range"], capsys)
     assert "no ground truth" in msg and not (tmp_path / "aug").exists()
-
-
-def test_code_for_real_recordings_does_not_load_the_simulator():
-    """``uavpose run`` (and the readers, eval and the VO it uses) never imports uavpose.sim."""
-    import subprocess
-    import sys
-
-    code = ("import sys, uavpose.app.run, uavpose.io.truth, uavpose.vo.images, uavpose.eval.report; "
-            "print([m for m in sys.modules if m.startswith('uavpose.sim')])")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]", out.stdout

@@ -16,7 +16,7 @@ from uavpose.geometry import quat_to_rot, rots_to_quats, rpy_to_rot
 from uavpose.io import read_asl, write_asl
 from uavpose.io.truth import interpolate_poses
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 V101 = DATA / "euroc_V1_01"
 V101_GT = V101 / "groundtruth_alternatives" / "openvins_vicon2gt_V1_01_easy.csv"
 
