@@ -1,4 +1,4 @@
-"""Initial alignment (DESIGN.md section 5; the paper's (P1)-(P5)).
+"""Initial alignment (docs/design.md section 5; the paper's (P1)-(P5)).
 
 1. :func:`find_static_window`: the first run of static windows at least ``min_static_s`` long.
 2. :func:`coarse_alignment`: roll and pitch from gravity (P1, P2), yaw by TRIAD with the magnetic
@@ -39,7 +39,7 @@ class AlignmentResult:
 
 
 def static_thresholds(cfg: Config) -> tuple[float, float]:
-    """Accelerometer-norm std and gyro-norm mean thresholds, from the noise densities (DESIGN 5.1).
+    """Accelerometer-norm std and gyro-norm mean thresholds, from the noise densities (docs/design.md 5.1).
 
     White noise of density sigma at rate f has per-sample std sigma*sqrt(f); ``acc_std_factor``
     and ``gyro_mean_factor`` multiples of that (never below the documented floors) allow for
@@ -91,7 +91,7 @@ def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
 
 
 def world_field_direction(inclination_rad: float, declination_rad: float) -> np.ndarray:
-    """``m_W = [cos I sin D, cos I cos D, -sin I]`` in ENU (DESIGN.md 5.2)."""
+    """``m_W = [cos I sin D, cos I cos D, -sin I]`` in ENU (docs/design.md 5.2)."""
     ci = np.cos(inclination_rad)
     return np.array([ci * np.sin(declination_rad), ci * np.cos(declination_rad), -np.sin(inclination_rad)])
 
@@ -109,7 +109,7 @@ def _triad(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
 def coarse_alignment(
     f_mean_B: np.ndarray, m_mean_B: np.ndarray | None, inclination_rad: float | None = None, declination_rad: float = 0.0
 ) -> np.ndarray:
-    """``R_WB`` from the mean specific force and (optionally) the mean field (DESIGN.md 5.2).
+    """``R_WB`` from the mean specific force and (optionally) the mean field (docs/design.md 5.2).
 
     With a field: TRIAD on (up, field). ``inclination_rad`` None takes the inclination the
     measurement itself shows (the angle between field and horizontal), so only the declination
@@ -137,7 +137,7 @@ def fine_alignment(
     declination_rad: float = 0.0,
 ) -> AlignmentResult:
     """Coarse alignment over the window, then the ESKF through it with ZUPT, fixed position and
-    magnetometer heading (DESIGN.md 5.3). The returned filter sits at the window's last sample."""
+    magnetometer heading (docs/design.md 5.3). The returned filter sits at the window's last sample."""
     i0, i1 = np.searchsorted(imu.t_s, [window.t_start_s, window.t_end_s])
     i1 = max(i1, i0 + 2)
     f_mean = imu.acc_m_s2[i0:i1].mean(axis=0)

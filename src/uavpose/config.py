@@ -1,5 +1,5 @@
 """The typed config tree of the estimator: frozen dataclasses with units, loaded from YAML and
-written back resolved with every run (DESIGN.md section 9).
+written back resolved with every run (docs/design.md section 9).
 
 ``to_dict`` / ``from_dict`` work for any tree of frozen dataclasses (the simulator's config uses
 them too). Unknown keys and wrongly typed values are a :class:`ConfigError` naming the field.
@@ -42,7 +42,7 @@ def _check(obj: Any, section: str, positive: tuple[str, ...] = (), non_negative:
 
 @dataclass(frozen=True)
 class ImuConfig:
-    """IMU noise as the filter models it (Kalibr names; DESIGN.md 3.1). Defaults: Xsens MTi-300
+    """IMU noise as the filter models it (Kalibr names; docs/design.md 3.1). Defaults: Xsens MTi-300
     datasheet (MTi 100-series): gyro 0.01 deg/s/sqrt(Hz), in-run bias 10 deg/h; accelerometer
     60 ug/sqrt(Hz), in-run bias 15 ug. Random walks chosen so the bias wanders by about the in-run
     stability over ~100 s (sigma_b = stability / sqrt(100 s))."""
@@ -57,7 +57,7 @@ class ImuConfig:
 
 @dataclass(frozen=True)
 class AlignConfig:
-    """Static detection and alignment (DESIGN.md section 5)."""
+    """Static detection and alignment (docs/design.md section 5)."""
 
     window_s: float = 1.0  # sliding window length [s]
     min_static_s: float = 2.0  # shortest static run accepted [s]
@@ -85,7 +85,7 @@ class AlignConfig:
 
 @dataclass(frozen=True)
 class ScaleConfig:
-    """Monocular scale by weighted least squares (DESIGN.md section 6)."""
+    """Monocular scale by weighted least squares (docs/design.md section 6)."""
 
     pair_dt_s: float = 0.5  # interval of one height-change pair [s]
     min_dh_m: float = 0.15  # smallest |range height change| used [m]
@@ -97,7 +97,7 @@ class ScaleConfig:
     # (accepted_wide), rather than never fusing the VO; later climbs refine it as before. A VO
     # that initializes late in the take-off (the front end on paper-outdoor seed 1: 13 pairs,
     # sigma 2.9 %) otherwise leaves the INS alone: fused x / y 15.5 / 23.4 m, against 0.16 / 2.95 m
-    # with lambda accepted. 0: by max_rel_sigma only (DESIGN.md section 6) [s]
+    # with lambda accepted. 0: by max_rel_sigma only (docs/design.md section 6) [s]
     accept_after_s: float = 3.0
     outlier_sigma: float = 4.0  # a pair further than this many residual sigmas is dropped [-]
     max_tilt_rad: float = math.radians(20.0)  # range readings beyond this tilt are not used [rad]
@@ -127,12 +127,12 @@ class ScaleConfig:
 
 @dataclass(frozen=True)
 class VisionConfig:
-    """Visual pose measurement (DESIGN.md 3.4). sigma_p is in metres after scaling."""
+    """Visual pose measurement (docs/design.md 3.4). sigma_p is in metres after scaling."""
 
     sigma_p_m: float = 0.5  # position noise of a scaled VO pose [m]
     sigma_theta_rad: float = math.radians(3.0)  # attitude noise of a VO pose [rad]
     range_sigma_m: float = 0.03  # range-height measurement noise [m] (sonar noise + flat-ground error)
-    use_range_height: bool = True  # fuse range height over flat ground (DESIGN 3.5, beyond the paper)
+    use_range_height: bool = True  # fuse range height over flat ground (docs/design.md 3.5, beyond the paper)
     # A range reading is used only when the one before it was valid and within this of it (plus
     # the vertical speed times the interval): an isolated short echo (the sonar's spurious
     # returns, also beyond its reach) is never fused. 0 turns the check off. [m]
@@ -142,7 +142,7 @@ class VisionConfig:
     range_stuck_s: float = 0.5
     use_mag_heading: bool = False  # fuse magnetometer heading after alignment (beyond the paper)
     # "white": the VO pose error is white with sigma_p_m / sigma_theta_rad, T_WV and lambda fixed
-    # at the take-off (the paper; DESIGN.md 3.4, 7). "markov": the VO's error is modelled and its
+    # at the take-off (the paper; docs/design.md 3.4, 7). "markov": the VO's error is modelled and its
     # parts are states: T_WV (R_WV and the camera position at V's first frame, cloned there) and
     # lambda (from the take-off pairs, with their sigma), a slow position error in C (Gauss-Markov
     # in the distance travelled) and an attitude drift in C (random walk); the white
@@ -200,7 +200,7 @@ class VisionConfig:
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """ESKF settings (DESIGN.md section 3)."""
+    """ESKF settings (docs/design.md section 3)."""
 
     gravity_m_s2: float = 9.81
     gate_probability: float = 0.999  # chi-square gate of every update [-]

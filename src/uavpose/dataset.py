@@ -1,4 +1,4 @@
-"""The one in-memory dataset type that every reader and the simulator return (DESIGN.md section 9).
+"""The one in-memory dataset type that every reader and the simulator return (docs/design.md section 9).
 
 Times are float64 seconds since the dataset's first stamp (``t0_ns`` keeps that epoch, int64 ns).
 Quaternions are Hamilton ``[w, x, y, z]``. Arrays are validated for shape and finiteness where a

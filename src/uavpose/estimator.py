@@ -1,4 +1,4 @@
-"""The streaming estimator after alignment (DESIGN.md section 8): push measurements in time
+"""The streaming estimator after alignment (docs/design.md section 8): push measurements in time
 order, read the state. A thin facade over the filter and the aiding sources: it propagates,
 refuses late measurements, hands each one to its source (:mod:`uavpose.aiding`) and counts;
 :mod:`uavpose.pipeline` runs a whole dataset through it."""
@@ -24,7 +24,7 @@ STREAMS = ("imu", "range", "vo", "mag")
 
 @dataclass
 class Estimator:
-    """Streaming estimator after alignment (DESIGN.md section 8). Push measurements in time order."""
+    """Streaming estimator after alignment (docs/design.md section 8). Push measurements in time order."""
 
     cfg: Config
     calib: Calibration
@@ -90,7 +90,7 @@ class Estimator:
 
     @property
     def scale(self) -> ScaleEstimator:
-        """The current VO segment's scale pairs and WLS (DESIGN.md section 6)."""
+        """The current VO segment's scale pairs and WLS (docs/design.md section 6)."""
         return self.vision.scale
 
     @property

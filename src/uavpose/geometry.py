@@ -1,4 +1,4 @@
-"""SO(3) and Hamilton quaternions (DESIGN.md section 2). numpy only (scipy in the two ``*_scipy`` conversions).
+"""SO(3) and Hamilton quaternions (docs/design.md section 2). numpy only (scipy in the two ``*_scipy`` conversions).
 
 Conventions: quaternions are Hamilton, stored ``[w, x, y, z]``; ``q_AB`` maps vectors in B to A.
 ``skew(a) @ b == cross(a, b)``. Rotation vectors use the right (local) perturbation
@@ -13,7 +13,7 @@ _SMALL = 1e-8
 
 
 def skew(a: np.ndarray) -> np.ndarray:
-    """The 3x3 skew matrix ``[a x]`` (DESIGN.md section 2, not the paper's (P20))."""
+    """The 3x3 skew matrix ``[a x]`` (docs/design.md section 2, not the paper's (P20))."""
     ax, ay, az = a
     return np.array([[0.0, -az, ay], [az, 0.0, -ax], [-ay, ax, 0.0]])
 
@@ -99,7 +99,7 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 
 def quat_exp(phi: np.ndarray) -> np.ndarray:
-    """Quaternion ``Exp(phi) = [cos(|phi|/2), sin(|phi|/2) phi/|phi|]``, series near 0 (DESIGN 4.2)."""
+    """Quaternion ``Exp(phi) = [cos(|phi|/2), sin(|phi|/2) phi/|phi|]``, series near 0 (docs/design.md 4.2)."""
     phi = np.asarray(phi, dtype=float)
     angle2 = float(phi @ phi)
     if angle2 < _SMALL * _SMALL * 1e4:

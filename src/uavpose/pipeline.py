@@ -1,4 +1,4 @@
-"""The event loop: alignment, then scale, then fusion; output at the IMU rate (DESIGN.md section 8).
+"""The event loop: alignment, then scale, then fusion; output at the IMU rate (docs/design.md section 8).
 
 :class:`~uavpose.estimator.Estimator` is the streaming API (push samples in time order, read the state); it owns the
 ESKF after alignment. :func:`run_pipeline` runs a whole :class:`~uavpose.dataset.Dataset` through
@@ -56,7 +56,7 @@ class MeasurementEvent(NamedTuple):
 
 @dataclass(frozen=True)
 class ScaleRecord:
-    """The scale as the run left it (DESIGN.md section 6): the take-off's WLS and what was applied."""
+    """The scale as the run left it (docs/design.md section 6): the take-off's WLS and what was applied."""
 
     value: float | None  # lambda in use at the end [m per VO unit]; None: never accepted
     sigma: float  # standard error of ``value`` (NaN when fixed by calibration)
@@ -78,7 +78,7 @@ class ScaleRecord:
 
 @dataclass(frozen=True)
 class AlignmentRecord:
-    """The static window and what the alignment used (DESIGN.md section 5)."""
+    """The static window and what the alignment used (docs/design.md section 5)."""
 
     window: StaticWindow
     used_magnetometer: bool
@@ -94,7 +94,7 @@ class RunResult:
     v_WB: np.ndarray
     b_a: np.ndarray
     b_g: np.ndarray
-    sigma: np.ndarray  # (N, 15) one-sigma of the error state, DESIGN.md order
+    sigma: np.ndarray  # (N, 15) one-sigma of the error state, docs/design.md order
     imu_gap: np.ndarray  # (N,) bool
     alignment: AlignmentRecord
     counts: dict[str, StreamCounts]  # per stream: read = used + gated + unused + late + dropped
@@ -315,7 +315,7 @@ def scale_in_use(res: RunResult) -> tuple[np.ndarray, np.ndarray]:
 
 
 def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunResult, dict | None]:
-    """The scale phase again with the VO poses it buffered, once the scale is known (DESIGN.md 8).
+    """The scale phase again with the VO poses it buffered, once the scale is known (docs/design.md 8).
 
     While the scale is collected no VO pose is fused and the INS with the range drifts (metres in
     ten seconds with a MEMS IMU). Offline, the poses buffered then are used: a second pass from

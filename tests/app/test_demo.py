@@ -1,4 +1,4 @@
-"""The main job against the paper's Table 2 (issue: the paper's system end to end).
+"""The main job against the paper's Table 2 (the paper's system end to end).
 
 Bounds are the paper's own numbers: the fused row, the ORB-SLAM row +-25 % for VO alone.
 """
@@ -160,7 +160,7 @@ def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
 
 
 def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
-    """Why the map demo's along-track error is smooth (session 4's diagnosis). White, 0.78 m a
+    """Why the map demo's along-track error is smooth (the diagnosis behind it). White, 0.78 m a
     frame along the TRUE direction of travel, which the filter knows to about a degree, its leak
     across the track (VoErrorStates.along_track) is the product of two Gaussians: right in
     variance, heavy in the tails (VO NIS 5.82 against 5.94-6.02, 0.9 % of the updates gated).

@@ -208,7 +208,7 @@ def test_cli_simulate_images_and_demo_flags_are_wired(tmp_path, monkeypatch, cap
 
 @pytest.mark.slow
 def test_demo_with_the_frontend_seed0(tmp_path):
-    """`uavpose demo --vo-frontend --seed 0`: issue 5's Done-when against the core issue's fused bounds."""
+    """`uavpose demo --vo-frontend --seed 0`: the front end in the loop against the paper's fused bounds."""
     m = run_demo([0], tmp_path / "run", frontend_demo_config(), report=False)
     fe = m["vo_frontend"]
     saved = json.loads((tmp_path / "run" / "metrics.json").read_text())

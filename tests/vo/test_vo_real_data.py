@@ -1,6 +1,6 @@
 """The VO on real recordings (../shared/data): KITTI 00, EuRoC MH_01 hand-held, V1_01 still frames.
 
-Done-when figures of issue 5. Skipped when the data folder is absent.
+The front end's accuracy on real frames. Skipped when the data folder is absent.
 """
 
 import numpy as np

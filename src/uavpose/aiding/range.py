@@ -1,4 +1,4 @@
-"""The downward range sensor as an aiding source (DESIGN.md 3.5 and 6): which readings are valid,
+"""The downward range sensor as an aiding source (docs/design.md 3.5 and 6): which readings are valid,
 the consistency gate against spurious echoes, the range-height update, and the camera height
 each accepted reading gives the scale pairs."""
 

@@ -1,4 +1,4 @@
-"""Monocular scale by weighted least squares over height-change pairs (DESIGN.md section 6; the
+"""Monocular scale by weighted least squares over height-change pairs (docs/design.md section 6; the
 paper's (P6)-(P9), with recency weights and the standard error (P9) lacks)."""
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class ScalePair:
 
 @dataclass
 class ScaleEstimator:
-    """Accumulates pairs, gates them, and keeps the current WLS estimate (DESIGN.md section 6)."""
+    """Accumulates pairs, gates them, and keeps the current WLS estimate (docs/design.md section 6)."""
 
     cfg: ScaleConfig
     pairs: list[ScalePair] = field(default_factory=list)
@@ -91,7 +91,7 @@ class ScaleEstimator:
         return len(self._used())
 
     def accepted(self) -> bool:
-        """``n >= min_pairs`` and ``sigma / lambda <= max_rel_sigma`` (DESIGN.md section 6)."""
+        """``n >= min_pairs`` and ``sigma / lambda <= max_rel_sigma`` (docs/design.md section 6)."""
         if self.n_used < self.cfg.min_pairs:
             return False
         lam, sig = self.estimate()

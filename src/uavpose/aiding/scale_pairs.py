@@ -1,4 +1,4 @@
-"""Pairs of height changes for the monocular scale (DESIGN.md section 6): VO frames wait for the
+"""Pairs of height changes for the monocular scale (docs/design.md section 6): VO frames wait for the
 range sensor's height at their time, and frames ``pair_dt_s`` apart make a pair."""
 
 from __future__ import annotations

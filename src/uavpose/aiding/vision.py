@@ -1,4 +1,4 @@
-"""The VO as an aiding source (DESIGN.md sections 6-8): its segments (one map each, with its own
+"""The VO as an aiding source (docs/design.md sections 6-8): its segments (one map each, with its own
 frame V and scale), the scale from the take-off's pairs of height changes, T_WV anchored at the
 segment's first frame, and the visual pose update (white, or with the VO's error as states)."""
 
@@ -52,7 +52,7 @@ class VisionAiding:
     def __init__(self, cfg: Config, calib: Calibration, fixed_vo_frame: tuple[float, np.ndarray] | None = None) -> None:
         self.cfg = cfg
         self.calib = calib
-        self.fixed_vo_frame = fixed_vo_frame  # (lambda, T_WV) known by calibration (the paper, DESIGN.md 7)
+        self.fixed_vo_frame = fixed_vo_frame  # (lambda, T_WV) known by calibration (the paper, docs/design.md 7)
         self.scale = ScaleEstimator(cfg.scale)
         self.pairs = ScalePairs(cfg.scale)
         self.anchor: VoAnchor | None = None
@@ -80,7 +80,7 @@ class VisionAiding:
         self.pairs.on_range(t_s, h_C, lambda: self.R_WV_estimate(kf), self.scale, self._on_pair)
 
     def _on_pair(self, pair: ScalePair, t_now: float) -> None:
-        """Later vertical motion re-estimates lambda; T_WV moves with it (DESIGN.md 6, 7)."""
+        """Later vertical motion re-estimates lambda; T_WV moves with it (docs/design.md 6, 7)."""
         if (self.cfg.scale.reestimate_in_flight and not self.anchor_states and pair.used
                 and self.anchor is not None and self.scale.accepted()):
             self._apply_scale(t_now)
@@ -183,13 +183,13 @@ class VisionAiding:
         return ScaleFrame(t_s, np.asarray(p_VC, float), R_VC, z_filter=z)
 
     def anchor_at_first(self, segment: int) -> VoAnchor:
-        """``T_WV`` from the segment's first frame (DESIGN.md 7 with k0 = the frame that defines V).
+        """``T_WV`` from the segment's first frame (docs/design.md 7 with k0 = the frame that defines V).
 
-        Deviation from DESIGN.md 7 (k0 = first pose after the scale is accepted): V is the camera
+        Deviation from docs/design.md 7 (k0 = first pose after the scale is accepted): V is the camera
         frame of the map's first pose, so the filter's attitude there and ``R_BC`` give ``R_WV``
         with only that frame's VO error (zero for ORB-SLAM, whose first pose is the identity); a
         later frame would carry its whole VO attitude error (the paper's VO: 3-4 deg) into every
-        fused pose. The lever arm and ``p_VC(k0)`` enter as DESIGN.md 7 writes them.
+        fused pose. The lever arm and ``p_VC(k0)`` enter as docs/design.md 7 writes them.
         """
         f = self.first
         R_BC = self.calib.T_BC[:3, :3]
@@ -216,7 +216,7 @@ class VisionAiding:
         return lam, self.anchor.T_WV(lam)
 
     def new_segment(self, kf: Eskf) -> None:
-        """A new VO map: its own frame and scale; collect pairs again (DESIGN.md section 7)."""
+        """A new VO map: its own frame and scale; collect pairs again (docs/design.md section 7)."""
         self.rejected_since_s, self.rejected_r_p = None, []
         self.anchor = None
         self.first = None

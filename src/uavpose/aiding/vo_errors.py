@@ -1,4 +1,4 @@
-"""The VO's error as filter states (vision.vo_error_model "markov", DESIGN.md 3.4 and 7): T_WV
+"""The VO's error as filter states (vision.vo_error_model "markov", docs/design.md 3.4 and 7): T_WV
 cloned at V's first frame, the scale, the slow position error, the along-track error, the
 attitude drift, the scale drift of the increments and the position random walk."""
 

@@ -1,4 +1,4 @@
-"""The VO frame V in W (DESIGN.md section 7)."""
+"""The VO frame V in W (docs/design.md section 7)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ from ..geometry import make_pose
 
 
 def R_WV_from_frame(R_WB: np.ndarray, R_BC: np.ndarray, R_VC: np.ndarray) -> np.ndarray:
-    """``R_WV = R_WB R_BC R_VC^T`` (DESIGN.md section 6): needs no scale."""
+    """``R_WV = R_WB R_BC R_VC^T`` (docs/design.md section 6): needs no scale."""
     return R_WB @ R_BC @ R_VC.T
 
 
 @dataclass(frozen=True)
 class VoAnchor:
     """``T_WV`` anchored at a VO pose ``k0``: the segment's first frame, the one that defines V
-    (DESIGN.md section 7, and its deviation in :meth:`uavpose.aiding.vision.VisionAiding.anchor_at_first`).
+    (docs/design.md section 7, and its deviation in :meth:`uavpose.aiding.vision.VisionAiding.anchor_at_first`).
 
     ``p_WV = p_WC(k0) - lambda R_WV p_VC(k0)``: kept as the anchor so a re-estimated lambda
     moves ``T_WV`` with it.

@@ -1,5 +1,5 @@
 """Add SIMULATED range and magnetometer streams to a real recording from its ground truth
-(EuRoC has neither sensor). The models are the simulator's (DESIGN.md section 12,
+(EuRoC has neither sensor). The models are the simulator's (docs/design.md section 12,
 :mod:`uavpose.sim.sensors`) applied to the truth poses interpolated at the sensor instants.
 
 - Range (``RangeSimConfig``: 20 Hz, 1 cm noise, 2 % dropouts, 1 % spurious short echoes, NaN beyond

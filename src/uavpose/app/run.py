@@ -21,7 +21,7 @@ Conventions (documented here once):
   the mean specific force's opposite ``-f/|f|`` (the downward direction in B at alignment), lever
   arm zero.
 - **Truth frame for Table 2.** The truth is put in W by W's own definition (origin and yaw of the
-  body at alignment, DESIGN.md 2): the translation and the rotation about z that map the truth's
+  body at alignment, docs/design.md 2): the translation and the rotation about z that map the truth's
   pose at the filter's first output onto the estimate's; the Table 2 blocks of fused, VO and INS
   are then taken without further alignment (as ``demo``). ``ate_se3_rmse_m`` is the SE(3)
   Umeyama-aligned ATE of the fused trajectory, no scale correction.

@@ -1,4 +1,4 @@
-"""Aligning an estimate to ground truth before comparing them (DESIGN.md section 10, eval).
+"""Aligning an estimate to ground truth before comparing them (docs/design.md section 10, eval).
 
 ``align(est, gt, method)`` takes two *associated* trajectories of equal length and returns a new,
 aligned estimate and the transform ``x_gt ~ s R x_est + t``. Methods:

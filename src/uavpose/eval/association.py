@@ -1,4 +1,4 @@
-"""Timestamp association of an estimate with ground truth (DESIGN.md section 10, eval).
+"""Timestamp association of an estimate with ground truth (docs/design.md section 10, eval).
 
 Nearest neighbour within ``max_gap_s``, as evo's ``sync.associate_trajectories`` (evo 1.38):
 the shorter sequence is walked, each of its stamps is matched to the closest stamp of the longer

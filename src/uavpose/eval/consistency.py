@@ -1,6 +1,6 @@
 """Filter consistency: NEES of pose and full state, NIS per measurement type, chi-square bounds.
 
-Error convention is the filter's (DESIGN.md 2 and 3): truth = estimate ⊕ error, position,
+Error convention is the filter's (docs/design.md 2 and 3): truth = estimate ⊕ error, position,
 velocity and biases additive, attitude a local right perturbation ``R_gt = R_est Exp(dθ)``.
 Error-state order ``[δp, δθ, δv, δb_a, δb_g]`` (``eskf.Idx``), so a 6x6 pose covariance is the
 ``[δp, δθ]`` block of P.

@@ -41,7 +41,7 @@ from .table2 import PAPER_TABLE2, TABLE_AXES, STATS, axis_errors, format_table2,
 from .trajectory import load_trajectory
 
 TEMPLATES = Path(__file__).parent / "templates"
-DEFAULT_GATE_PROBABILITY = 0.999  # DESIGN.md 3.3, used when config.yaml does not say
+DEFAULT_GATE_PROBABILITY = 0.999  # docs/design.md 3.3, used when config.yaml does not say
 
 
 def _find_key(tree: Any, key: str) -> Any:

@@ -1,4 +1,4 @@
-"""What a run directory holds, and readers for it (the report's input; DESIGN.md section 10).
+"""What a run directory holds, and readers for it (the report's input; docs/design.md section 10).
 
 The pipeline writes these files (all optional except the estimate; a missing file only makes its
 report section say "not available"):
@@ -16,11 +16,11 @@ report section say "not available"):
     ``sigma_th_x..z`` [rad] (local attitude error δθ, ``R = R̂ Exp(δθ)``), ``sigma_v_x..z`` [m/s],
     ``sigma_ba_x..z`` [m/s²], ``sigma_bg_x..z`` [rad/s], ``sigma_scale``; ``phase`` (text:
     ``wait``, ``align``, ``scale``, ``fuse``); health flags ``flag_<name>`` 0/1 per row, e.g.
-    ``flag_imu_gap`` (DESIGN.md 4), ``flag_cov_repaired``.
+    ``flag_imu_gap`` (docs/design.md 4), ``flag_cov_repaired``.
 ``innovations.csv``
     ``t, type, nis, dof, accepted`` (accepted 1/0): one row per update attempt (eskf.Innovation).
 ``scale.csv``
-    ``t, estimate, sigma, n_pairs``: the WLS scale λ̂ and its standard error σ_λ (DESIGN.md 6).
+    ``t, estimate, sigma, n_pairs``: the WLS scale λ̂ and its standard error σ_λ (docs/design.md 6).
 ``scale_pairs.csv``
     ``z_vo, h_range, weight, used`` (used 1/0): the height-change pairs [VO units, m].
 ``streams.csv`` or ``summary.json``

@@ -6,7 +6,7 @@ angle differences wrapped to [−180°, 180°). Per axis: ``max`` = max |error|,
 deviation of the error (population, ddof=0), ``rmse``.
 
 The paper's own numbers are in :data:`PAPER_TABLE2`. Its attitude "Std" values (0.014–0.025)
-cannot be degrees next to RMSEs near 2°: they are likely radians (DESIGN.md 11.9); they are kept
+cannot be degrees next to RMSEs near 2°: they are likely radians (docs/design.md 11.9); they are kept
 as printed, and :func:`format_table2` marks them with a footnote.
 """
 
@@ -48,7 +48,7 @@ PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
 """The paper's Table 2 as printed: ``{method: {axis: {"max"|"std"|"rmse": value}}}``, m and deg."""
 
 PAPER_FOOTNOTE = (
-    "† paper's attitude Std as printed (0.014-0.025): likely radians, not degrees (DESIGN.md 11.9)"
+    "† paper's attitude Std as printed (0.014-0.025): likely radians, not degrees (docs/design.md 11.9)"
 )
 
 

@@ -1,4 +1,4 @@
-"""Trajectories as evaluation sees them (DESIGN.md sections 2 and 10).
+"""Trajectories as evaluation sees them (docs/design.md sections 2 and 10).
 
 The type is :class:`uavpose.io.trajectory.Trajectory` (body poses in W: ``t_s`` (N,) seconds, ``p``
 (N, 3) metres ``p_WB``, ``q_wxyz`` (N, 4) Hamilton ``q_WB``; read-only, validated). Evaluation

@@ -266,7 +266,7 @@ def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.
 
 def reset_jacobian_full(core: np.ndarray, blocks: list[AugBlock], dx: np.ndarray) -> np.ndarray:
     """The reset Jacobian of the whole error state: the core's ``core`` (15x15), ``I`` for a
-    vector block, ``I - [e x]/2`` for a rotation block (DESIGN.md 3.3 step 5)."""
+    vector block, ``I - [e x]/2`` for a rotation block (docs/design.md 3.3 step 5)."""
     J = scipy.linalg.block_diag(core, np.eye(dx.size - Idx.N))
     for b in blocks:
         if b.kind == "rot":

@@ -1,4 +1,4 @@
-"""15-state error-state EKF (DESIGN.md section 3; the paper's (P21)-(P33)).
+"""15-state error-state EKF (docs/design.md section 3; the paper's (P21)-(P33)).
 
 The filter is the one place with state: the nominal state ``x`` and the covariance ``P`` change
 only in :meth:`Eskf.predict` / :meth:`Eskf.predict_batch` and the one :meth:`Eskf.update`.
@@ -158,7 +158,7 @@ class Eskf:
         self.aug_x[name] = self.aug_x[name] + np.asarray(delta, float)
 
     def drop_augmented(self) -> None:
-        """Marginalize every augmented state out (a new VO map: DESIGN.md 7)."""
+        """Marginalize every augmented state out (a new VO map: docs/design.md 7)."""
         self.P = drop_blocks(self.P)
         self.aug, self.aug_x = [], {}
 
@@ -170,7 +170,7 @@ class Eskf:
     # ------------------------------------------------------------ prediction
 
     def predict(self, t_s: float, gyro_rad_s: np.ndarray, acc_m_s2: np.ndarray) -> None:
-        """One IMU step to the sample at ``t_s`` (the reference path; DESIGN.md 3.2 and 4)."""
+        """One IMU step to the sample at ``t_s`` (the reference path; docs/design.md 3.2 and 4)."""
         gyro = _check_sample("gyro_rad_s", gyro_rad_s)
         acc = _check_sample("acc_m_s2", acc_m_s2)
         dt = float(t_s) - self.t_s
@@ -233,7 +233,7 @@ class Eskf:
 
     def predict_to(self, t_s: float, next_t_s: float, next_gyro: np.ndarray, next_acc: np.ndarray) -> None:
         """Propagate to ``t_s`` inside the current IMU interval, the sample interpolated linearly
-        between the last one and the next (DESIGN.md section 8)."""
+        between the last one and the next (docs/design.md section 8)."""
         if t_s <= self.t_s:
             return
         a = (t_s - self.t_s) / (next_t_s - self.t_s)
@@ -276,7 +276,7 @@ class Eskf:
         return rec
 
     def update(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str, gate: bool = True) -> Innovation:
-        """Gate, Joseph-form update, inject, reset (DESIGN.md 3.3; P31-P33).
+        """Gate, Joseph-form update, inject, reset (docs/design.md 3.3; P31-P33).
 
         Refuses non-finite inputs or a non-positive-definite ``S`` with :class:`FilterError`
         before anything in the state changes.

@@ -1,4 +1,4 @@
-"""Strapdown INS mechanization (DESIGN.md section 4; the paper's (P12)-(P15)).
+"""Strapdown INS mechanization (docs/design.md section 4; the paper's (P12)-(P15)).
 
 One step goes from sample k-1 to sample k with bias-corrected rate and force at both ends:
 trapezoidal increments, two-sample coning correction for attitude, rotation and sculling terms for
@@ -47,7 +47,7 @@ def ins_step(
     dt_s: float,
     g_W: np.ndarray,
 ) -> tuple[InsState, Increments]:
-    """One mechanization step (DESIGN.md 4.1-4.4). ``omega*``, ``f*`` are bias-corrected [rad/s], [m/s^2].
+    """One mechanization step (docs/design.md 4.1-4.4). ``omega*``, ``f*`` are bias-corrected [rad/s], [m/s^2].
 
     Body increments multiply on the right of Hamilton ``q_WB`` (the paper writes the left, (P13)).
     """

@@ -82,7 +82,7 @@ def _skew(a):
 
 @njit(cache=True)
 def _phi(r, w, f, dt):
-    """Phi = I + F dt + (F dt)^2 / 2 with F of DESIGN.md 3.1 (dense 15x15, built from blocks)."""
+    """Phi = I + F dt + (F dt)^2 / 2 with F of docs/design.md 3.1 (dense 15x15, built from blocks)."""
     fm = np.zeros((15, 15))
     wx = _skew(w)
     rfx = r @ _skew(f)

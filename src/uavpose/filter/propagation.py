@@ -1,4 +1,4 @@
-"""Covariance propagation of the 15-state core (DESIGN.md section 3.1-3.2; the paper's (P23)-(P27)).
+"""Covariance propagation of the 15-state core (docs/design.md section 3.1-3.2; the paper's (P23)-(P27)).
 
 Pure functions: the continuous error dynamics ``F``, ``G``, the IMU noise PSD, the discretization
 and the covariance step. :mod:`uavpose.filter.kernel` computes the same in a compiled loop.
@@ -14,7 +14,7 @@ from .state import Idx
 
 
 def error_jacobians(q_WB: np.ndarray, omega_hat: np.ndarray, f_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous ``F`` (15x15) and ``G`` (15x12) of DESIGN.md 3.1 (P23, P24).
+    """Continuous ``F`` (15x15) and ``G`` (15x12) of docs/design.md 3.1 (P23, P24).
 
     Noise order ``n = [n_a, n_ba, n_g, n_bg]``.
     """
@@ -34,13 +34,13 @@ def error_jacobians(q_WB: np.ndarray, omega_hat: np.ndarray, f_hat: np.ndarray) 
 
 
 def noise_psd(imu: ImuConfig) -> np.ndarray:
-    """``Q_c = diag(sigma_a^2 I, sigma_ba^2 I, sigma_g^2 I, sigma_bg^2 I)`` (12x12; DESIGN.md 3.1)."""
+    """``Q_c = diag(sigma_a^2 I, sigma_ba^2 I, sigma_g^2 I, sigma_bg^2 I)`` (12x12; docs/design.md 3.1)."""
     d = [imu.accelerometer_noise_density, imu.accelerometer_random_walk, imu.gyroscope_noise_density, imu.gyroscope_random_walk]
     return np.diag(np.repeat(np.square(d), 3))
 
 
 def noise_diagonal(imu: ImuConfig) -> np.ndarray:
-    """The diagonal of ``G Q_c G^T`` (15; DESIGN.md 3.1): diagonal because each noise is isotropic,
+    """The diagonal of ``G Q_c G^T`` (15; docs/design.md 3.1): diagonal because each noise is isotropic,
     which the compiled kernel uses instead of ``G``."""
     d = np.zeros(15)
     d[Idx.theta] = imu.gyroscope_noise_density**2

@@ -1,4 +1,4 @@
-"""The 15-state core of the error-state EKF (DESIGN.md section 3): its nominal state, the slices of
+"""The 15-state core of the error-state EKF (docs/design.md section 3): its nominal state, the slices of
 its error state, injection and reset.
 
 Error-state order ``[dp, dtheta, dv, dba, dbg]``, addressed by :class:`Idx`; the attitude error is
@@ -46,7 +46,7 @@ class NominalState:
 
 
 def inject(x: NominalState, dx: np.ndarray) -> NominalState:
-    """Add an error estimate to the nominal state (DESIGN.md 3.3 step 4)."""
+    """Add an error estimate to the nominal state (docs/design.md 3.3 step 4)."""
     q = quat_mul(x.q_WB, quat_exp(dx[Idx.theta]))
     return NominalState(
         x.p_WB + dx[Idx.p],
@@ -58,7 +58,7 @@ def inject(x: NominalState, dx: np.ndarray) -> NominalState:
 
 
 def reset_jacobian(dtheta: np.ndarray) -> np.ndarray:
-    """``J = blkdiag(I, I - [dtheta x]/2, I, I, I)`` (DESIGN.md 3.3 step 5; the paper omits it)."""
+    """``J = blkdiag(I, I - [dtheta x]/2, I, I, I)`` (docs/design.md 3.3 step 5; the paper omits it)."""
     j = np.eye(15)
     j[Idx.theta, Idx.theta] = np.eye(3) - 0.5 * skew(dtheta)
     return j

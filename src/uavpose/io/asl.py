@@ -1,6 +1,6 @@
 """ASL / EuRoC folders (``DIR/mav0/<sensor>/data.csv`` + ``sensor.yaml``) <-> :class:`Dataset`.
 
-Streams read (DESIGN.md section 9): ``imu0`` (required; EuRoC columns ``#timestamp [ns],
+Streams read (docs/design.md section 9): ``imu0`` (required; EuRoC columns ``#timestamp [ns],
 w_RS_S_x [rad s^-1], ..., a_RS_S_z [m s^-2]``), ``cam0`` (``sensor.yaml`` -> ``calib.T_BC``,
 ``calib.camera``; ``data.csv`` ``#timestamp [ns],filename`` -> image paths), ground truth
 ``state_groundtruth_estimate0/data.csv`` (p, q(w,x,y,z), v, b_w, b_a), and this project's
@@ -10,7 +10,7 @@ whose +z is the beam, ``min_range``, ``max_range``) and ``vo0`` (``#timestamp [n
 q_w,q_x,q_y,q_z[,segment][,latency [ns]]``: camera pose in V, VO units).
 
 Extrinsics are made relative to the IMU: ``T_BC = inv(T_BS_imu0) T_BS_cam0`` (B is the IMU frame,
-DESIGN.md section 2). Bad rows follow :mod:`uavpose.io.table`, units :mod:`uavpose.io.checks`;
+docs/design.md section 2). Bad rows follow :mod:`uavpose.io.table`, units :mod:`uavpose.io.checks`;
 an IMU step longer than ``imu_max_gap_s`` is an error, longer than 4 periods is counted in the
 report's ``gaps`` and warned about.
 """

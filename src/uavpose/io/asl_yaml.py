@@ -71,7 +71,7 @@ def number(d: dict, key: str, source: str, default: float | None = None) -> floa
 
 
 def imu_noise(d: dict, source: str, rate_key: str = "rate_hz") -> ImuConfig:
-    """The four Kalibr noise densities and the rate (DESIGN.md 3.1)."""
+    """The four Kalibr noise densities and the rate (docs/design.md 3.1)."""
     keys = ("accelerometer_noise_density", "accelerometer_random_walk", "gyroscope_noise_density",
             "gyroscope_random_walk")
     vals = [number(d, k, source) for k in keys]

@@ -1,4 +1,4 @@
-"""Streams in int64 nanoseconds -> one :class:`~uavpose.dataset.Dataset` (DESIGN.md sections 2, 9).
+"""Streams in int64 nanoseconds -> one :class:`~uavpose.dataset.Dataset` (docs/design.md sections 2, 9).
 
 Every reader collects its streams with file stamps (int64 ns) in :class:`NsStreams` and calls
 :func:`build_dataset`, which picks the epoch ``t0_ns`` (the earliest first stamp of any stream,

@@ -5,7 +5,7 @@ the camera, so T_BC = inv(T_cam_imu)), camera_model: pinhole, intrinsics: [fu, f
 distortion_model: radtan | equidistant, distortion_coeffs, resolution: [w, h],
 timeshift_cam_imu (t_imu = t_cam + shift) [s]}``. IMU yaml: Kalibr's input ``imu.yaml`` (flat keys)
 or its ``imu0:`` result block, with ``accelerometer_noise_density`` ... ``update_rate``. Both are
-usable in place of the ASL ``sensor.yaml`` files (DESIGN.md section 3.1 for the noise units).
+usable in place of the ASL ``sensor.yaml`` files (docs/design.md section 3.1 for the noise units).
 """
 
 from __future__ import annotations

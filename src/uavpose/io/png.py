@@ -1,4 +1,4 @@
-"""Grey 8-bit PNG encoding with zlib only (cv2 belongs to ``uavpose.vo``; DESIGN.md section 10).
+"""Grey 8-bit PNG encoding with zlib only (cv2 belongs to ``uavpose.vo``; docs/design.md section 10).
 
 Used by the writers to store in-memory frames as files; reading images is the VO's business.
 """

@@ -1,6 +1,6 @@
 """ROS 1 ``.bag`` and ROS 2 bags (sqlite3, mcap) -> :class:`Dataset`, through ``rosbags`` (no ROS needed).
 
-Messages (header stamps are the sample times; DESIGN.md section 9):
+Messages (header stamps are the sample times; docs/design.md section 9):
 
 * ``sensor_msgs/Imu`` -> imu (``angular_velocity`` [rad/s], ``linear_acceleration`` [m/s^2]);
 * ``sensor_msgs/MagneticField`` -> mag, tesla -> uT;

@@ -1,6 +1,6 @@
 """Robust reading of timestamped text tables (csv or whitespace), with a per-stream read report.
 
-Policy (the same for every text reader in ``uavpose.io``; DESIGN.md section 9):
+Policy (the same for every text reader in ``uavpose.io``; docs/design.md section 9):
 
 * Blank lines and lines starting with ``#`` are not rows. A first line that does not parse and
   holds letters is a header (``timestamp,x,y``) and not a row either. Every other line is a row.

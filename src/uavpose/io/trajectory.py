@@ -1,6 +1,6 @@
 """Trajectory files: TUM, ORB-SLAM3 (EuRoC-style ns stamps), KITTI poses (+ times), EuRoC ground truth.
 
-A :class:`Trajectory` holds poses ``T_WB`` (or whatever pose the file holds; DESIGN.md section 2):
+A :class:`Trajectory` holds poses ``T_WB`` (or whatever pose the file holds; docs/design.md section 2):
 ``t_s`` float64 seconds since ``t0_ns`` (int64 ns on the file's clock; None when the file has no
 clock, i.e. KITTI poses without a times file, where ``t_s`` is the frame index), positions ``p``
 (N, 3) [m], Hamilton quaternions ``q_wxyz`` (N, 4), and, from EuRoC ground truth, ``v`` [m/s],

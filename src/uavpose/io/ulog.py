@@ -12,7 +12,7 @@ it, else ``timestamp``):
   (``orientation == 25``) is used; none or several downward -> :class:`InputError`;
 * ``vehicle_visual_odometry``: ``position[3]`` (or ``x, y, z``) and ``q[4]`` (w, x, y, z) -> vo.
 
-PX4's body frame is FRD; B here is FLU (DESIGN.md section 2: z up for a level vehicle), so gyro,
+PX4's body frame is FRD; B here is FLU (docs/design.md section 2: z up for a level vehicle), so gyro,
 accelerometer and magnetometer become ``(x, -y, -z)``, the VO attitude ``q_VB_FLU = q_VB_FRD ⊗
 [0, 1, 0, 0]``, the downward range sensor ``R_BR = diag(1, -1, -1)`` (+z down). The VO of a ULog is
 the vehicle pose, so the returned calibration has ``T_BC = I`` unless ``calib`` is given. Rows

@@ -1,4 +1,4 @@
-"""Magnetometer heading (DESIGN.md 3.5): the yaw of the measured field, tilt-compensated with
+"""Magnetometer heading (docs/design.md 3.5): the yaw of the measured field, tilt-compensated with
 the filter's attitude, against the yaw the world field predicts."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Range-sensor height over flat ground (DESIGN.md 3.5, beyond the paper).
+"""Range-sensor height over flat ground (docs/design.md 3.5, beyond the paper).
 
 The sensor at ``p_WR = p_WB + R_WB p_BR`` looks along its +z; over flat ground at height
 ``ground_z_m`` a reading r gives ``h = r (-e_z^T R_WR e_z)`` = ``p_WR,z - ground_z_m``.

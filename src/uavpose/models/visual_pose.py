@@ -1,4 +1,4 @@
-"""Visual pose measurement through the camera-IMU extrinsics (DESIGN.md 3.4; the paper's (P28)-(P30),
+"""Visual pose measurement through the camera-IMU extrinsics (docs/design.md 3.4; the paper's (P28)-(P30),
 corrected: the attitude residual is a 3-vector and its H block is ``R_BC^T``, not ``I``)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from ..geometry import quat_to_rot, skew, so3_log
 
 
 def vo_to_world(p_VC: np.ndarray, R_VC: np.ndarray, scale: float, T_WV: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``p~_WC = R_WV lambda p_VC + p_WV``, ``R~_WC = R_WV R_VC`` (DESIGN.md 3.4)."""
+    """``p~_WC = R_WV lambda p_VC + p_WV``, ``R~_WC = R_WV R_VC`` (docs/design.md 3.4)."""
     R_WV = T_WV[:3, :3]
     return R_WV @ (scale * p_VC) + T_WV[:3, 3], R_WV @ R_VC
 

@@ -1,4 +1,4 @@
-"""The visual pose with the VO's error modelled (vision.vo_error_model "markov", DESIGN.md 3.4 and 7):
+"""The visual pose with the VO's error modelled (vision.vo_error_model "markov", docs/design.md 3.4 and 7):
 T_WV, the scale and the VO's own error are augmented states of the filter.
 
 Measured (from the VO): ``p~ = p_WC0 + lambda R_WV (p_VC - p_VC0)``, ``R~ = R_WV R_VC``.

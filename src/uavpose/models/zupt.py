@@ -1,4 +1,4 @@
-"""Zero velocity and fixed position while static (DESIGN.md 3.5 and 5.3)."""
+"""Zero velocity and fixed position while static (docs/design.md 3.5 and 5.3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The simulator's config tree (DESIGN.md section 12): frozen dataclasses, units in comments, every
+"""The simulator's config tree (docs/design.md section 12): frozen dataclasses, units in comments, every
 rate and noise figure with its source.
 
 The IMU's white-noise and random-walk densities are *imported* from the filter's
@@ -18,7 +18,7 @@ from ..config import AlignConfig, ImuConfig
 _FILTER_IMU = ImuConfig()
 _FILTER_ALIGN = AlignConfig()
 
-# Camera axes in B (DESIGN.md section 2): optical axis z_C along body x rotated 20 deg down,
+# Camera axes in B (docs/design.md section 2): optical axis z_C along body x rotated 20 deg down,
 # x_C = body right (-y_B), y_C = z_C x x_C (down and slightly back). Columns of R_BC.
 _TILT = math.radians(20.0)
 _C, _S = math.cos(_TILT), math.sin(_TILT)
@@ -68,11 +68,11 @@ class MagSimConfig:
 
 @dataclass(frozen=True)
 class RangeSimConfig:
-    """Downward ultrasonic range sensor (DESIGN.md section 12).
+    """Downward ultrasonic range sensor (docs/design.md section 12).
 
     Class: MaxBotix MB1240 XL-MaxSonar-EZ4 (datasheet: 20 cm to 765 cm, 1 cm resolution, ~10 Hz)
     and HC-SR04 (datasheet: 2 cm to 400 cm, ~3 mm, >= 60 ms measurement cycle). We use 20 Hz,
-    0.2-6 m (DESIGN.md 12), 1 cm Gaussian noise (the MB1240's resolution). Dropouts (no echo)
+    0.2-6 m (docs/design.md 12), 1 cm Gaussian noise (the MB1240's resolution). Dropouts (no echo)
     2 % and spurious short echoes 1 % (reading uniform between the minimum and the true range) are
     documented round figures for outdoor sonar. Beyond 30 deg of tilt the flat-ground echo is
     lost (the MB1240's narrow beam): NaN, as outside the reach.
@@ -113,7 +113,7 @@ class VoSimConfig:
 
     Position error: (a) small white noise in C, 3x larger along the optical axis (monocular depth
     is least certain), ~1 cm; (b) a slow, smooth error in C (second-order Gauss-Markov in the
-    distance travelled, correlation length 30 m = session 1's 20 s at the flight's 1.5 m/s, zero
+    distance travelled, correlation length 30 m = 20 s at the flight's 1.5 m/s, zero
     at the first frame), again largest along the optical axis: a VO drifts as it moves and holds
     still while hovering (drift is quoted per metre of path, as in KITTI's and TUM's RPE), so the
     2.6 m take-off carries little of it; (c) a small isotropic random walk in V; (d) a random walk

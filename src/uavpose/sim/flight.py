@@ -1,4 +1,4 @@
-"""The multirotor flight of the scenarios (DESIGN.md section 12).
+"""The multirotor flight of the scenarios (docs/design.md section 12).
 
 Horizontal speed, yaw and climb rate are smooth profiles (C3 smoothstep between knots). The
 horizontal velocity follows the yaw, ``v_W = [s cos ψ, s sin ψ, v_z]``; acceleration and jerk are

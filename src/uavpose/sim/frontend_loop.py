@@ -1,5 +1,5 @@
 """The monocular front end in the loop: rendered frames of a simulated flight through ``uavpose.vo``
-(issue 5, items 3 and 4; DESIGN.md sections 1, 7, 9 and 12).
+(docs/design.md sections 1, 7, 9 and 12).
 
 A simulated :class:`~uavpose.dataset.Dataset` carries the true body poses. :func:`render_frames`
 renders grey frames (the calibration's camera and ``T_BC``) from the true camera poses at the VO

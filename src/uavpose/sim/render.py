@@ -1,6 +1,6 @@
 """Grey camera frames of a procedurally textured world, for testing the VO (numpy only).
 
-The world (W, z up, DESIGN.md section 2) is a textured ground plane ``z = 0`` plus textured
+The world (W, z up, docs/design.md section 2) is a textured ground plane ``z = 0`` plus textured
 axis-aligned boxes. The texture is precomputed once (:func:`make_world`): multi-octave value noise
 overlaid with random rectangles of random grey, whose corners give FAST/ORB plenty to find. A frame
 (:func:`render_frame`) casts one ray per pixel of a pinhole camera (OpenCV frame C) posed by

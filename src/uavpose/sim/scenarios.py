@@ -1,4 +1,4 @@
-"""Simulated scenarios: the paper's outdoor flight and a short flight (DESIGN.md section 12).
+"""Simulated scenarios: the paper's outdoor flight and a short flight (docs/design.md section 12).
 
 ``simulate(scenario, seed)`` returns a :class:`uavpose.dataset.Dataset` with imu, mag, range, vo,
 truth (at the IMU instants) and calibration; ``meta`` carries the truth the sensors do not:
@@ -109,7 +109,7 @@ def _calibration(cfg: SimConfig) -> Calibration:
 
 
 def simulate(scenario: str = "paper-outdoor", seed: int = 0, config: SimConfig | None = None, noise_free: bool = False) -> Dataset:
-    """Simulate a scenario (DESIGN.md section 12). ``config`` overrides the scenario's default
+    """Simulate a scenario (docs/design.md section 12). ``config`` overrides the scenario's default
     tree; ``noise_free=True`` switches every random error off (:func:`uavpose.sim.config.noise_free`)."""
     cfg = default_config(scenario) if config is None else config
     if scenario not in SCENARIOS:

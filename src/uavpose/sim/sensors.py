@@ -1,4 +1,4 @@
-"""Sensor models of the simulator: IMU noise and biases, magnetometer, range sensor (DESIGN.md 12).
+"""Sensor models of the simulator: IMU noise and biases, magnetometer, range sensor (docs/design.md 12).
 
 Each takes the exact :class:`~uavpose.sim.trajectory.Kinematics` (sub-sampled to the sensor's
 instants) and its own ``numpy.random.Generator``; all random draws have fixed shapes, so the same
@@ -29,7 +29,7 @@ def imu_noise_of(cfg: ImuSimConfig) -> ImuConfig:
 
 
 def bias_walk(n: int, dt_s: float, turn_on_sigma: float, walk_density: float, rng: np.random.Generator) -> np.ndarray:
-    """Bias per sample: a turn-on value plus a random walk, ``σ_b √Δt`` per step (DESIGN.md 12)."""
+    """Bias per sample: a turn-on value plus a random walk, ``σ_b √Δt`` per step (docs/design.md 12)."""
     b0 = turn_on_sigma * rng.standard_normal(3)
     steps = walk_density * math.sqrt(dt_s) * rng.standard_normal((n, 3))
     steps[0] = 0.0
@@ -40,7 +40,7 @@ def simulate_imu(
     kin: Kinematics, cfg: ImuSimConfig, gravity_m_s2: float, rng: np.random.Generator
 ) -> tuple[ImuStream, np.ndarray, np.ndarray]:
     """IMU samples ``ω_m = ω_B + b_g + n_g``, ``f_m = f_B + b_a + n_a`` with white noise
-    ``σ/√Δt`` per sample (DESIGN.md sections 2 and 12). Returns the stream and the true biases
+    ``σ/√Δt`` per sample (docs/design.md sections 2 and 12). Returns the stream and the true biases
     ``b_a``, ``b_g`` (N, 3) at each sample."""
     n = len(kin.t_s)
     dt = 1.0 / cfg.rate_hz
@@ -54,7 +54,7 @@ def simulate_imu(
 
 
 def earth_field_W(cfg: MagSimConfig) -> np.ndarray:
-    """The field in W = ENU: ``F [cos I sin D, cos I cos D, −sin I]`` [uT] (DESIGN.md 5.2)."""
+    """The field in W = ENU: ``F [cos I sin D, cos I cos D, −sin I]`` [uT] (docs/design.md 5.2)."""
     inc, dec = math.radians(cfg.inclination_deg), math.radians(cfg.declination_deg)
     return cfg.field_strength_uT * np.array([math.cos(inc) * math.sin(dec), math.cos(inc) * math.cos(dec), -math.sin(inc)])
 
@@ -81,7 +81,7 @@ def simulate_range(
     kin: Kinematics, cfg: RangeSimConfig, T_BR: np.ndarray, ground_z_m: float, rng: np.random.Generator
 ) -> RangeStream:
     """Ultrasonic readings: Gaussian noise, spurious short echoes (uniform in [min, true]),
-    dropouts, and NaN beyond ``max_tilt_deg`` or outside ``[min_m, max_m]`` (DESIGN.md 12)."""
+    dropouts, and NaN beyond ``max_tilt_deg`` or outside ``[min_m, max_m]`` (docs/design.md 12)."""
     n = len(kin.t_s)
     dist, cos_tilt = true_range(kin, T_BR, ground_z_m)
     noise = cfg.noise_m * rng.standard_normal(n)

@@ -1,10 +1,10 @@
-"""Smooth trajectories and their exact, noise-free IMU samples (DESIGN.md sections 4 and 12).
+"""Smooth trajectories and their exact, noise-free IMU samples (docs/design.md sections 4 and 12).
 
 A :class:`Kinematics` holds, at each sample instant, the body pose, velocity, acceleration and
 body angular rate, all consistent analytically. The IMU reads the specific force
-``f_B = R_WBᵀ (a_W − g_W)`` with ``g_W = [0, 0, −g]`` and the rate ``ω_B`` (DESIGN.md section 2).
+``f_B = R_WBᵀ (a_W − g_W)`` with ``g_W = [0, 0, −g]`` and the rate ``ω_B`` (docs/design.md section 2).
 
-Analytic test trajectories for the INS tests (DESIGN.md section 4): :func:`constant_rate`,
+Analytic test trajectories for the INS tests (docs/design.md section 4): :func:`constant_rate`,
 :func:`coning`, :func:`circle`. Each returns a noise-free :class:`uavpose.dataset.Dataset` with
 ``imu`` and ``truth``. The multirotor flight of the scenarios is in :mod:`uavpose.sim.flight`.
 """
@@ -35,7 +35,7 @@ class Kinematics:
 
 
 def specific_force_B(kin: Kinematics, gravity_m_s2: float) -> np.ndarray:
-    """``f_B = R_WBᵀ (a_W − g_W)`` (DESIGN.md section 2): what a perfect accelerometer reads."""
+    """``f_B = R_WBᵀ (a_W − g_W)`` (docs/design.md section 2): what a perfect accelerometer reads."""
     a_minus_g = kin.a_W + np.array([0.0, 0.0, gravity_m_s2])
     return np.einsum("nji,nj->ni", kin.R_WB, a_minus_g)
 
@@ -108,7 +108,7 @@ def coning(
 ) -> Dataset:
     """Classic coning at rest: ``q(t) = [cos β/2, sin β/2 cos Ωt, sin β/2 sin Ωt, 0]``; the body
     rate has a constant component along z and a rotating one in x-y (the two-sample coning
-    correction's test case, DESIGN.md 4.2)."""
+    correction's test case, docs/design.md 4.2)."""
     t = sample_times(duration_s, rate_hz)
     c, s = np.cos(half_angle_rad / 2.0), np.sin(half_angle_rad / 2.0)
     ph = cone_rate_rad_s * t

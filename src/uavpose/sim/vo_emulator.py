@@ -1,4 +1,4 @@
-"""Monocular VO emulator and its error figures against truth (DESIGN.md sections 3.4 and 12).
+"""Monocular VO emulator and its error figures against truth (docs/design.md sections 3.4 and 12).
 
 The VO reports the camera pose in V (the true camera frame at the VO's first frame) in VO units
 (metres / λ). Errors (sized in :class:`~uavpose.sim.config.VoSimConfig`, reasons there):
@@ -225,7 +225,7 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
 
 def vo_body_poses_W(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
     """The VO's body pose in W with the TRUE scale and ``T_WV`` (``meta``): ``R_WB`` (N, 3, 3),
-    ``p_WB`` (N, 3), via ``T_WB = T_WV S(λ) T_VC T_BC⁻¹`` (DESIGN.md 3.4)."""
+    ``p_WB`` (N, 3), via ``T_WB = T_WV S(λ) T_VC T_BC⁻¹`` (docs/design.md 3.4)."""
     lam = float(dataset.meta["scale_truth"])
     T_WV = np.asarray(dataset.meta["T_WV_truth"], dtype=float)
     T_CB = pose_inv(np.asarray(dataset.calib.T_BC, dtype=float))

@@ -1,6 +1,6 @@
 """Monocular visual odometry front end (ORB-SLAM style, no loop closing, bounded map).
 
-The only package of uavpose that imports OpenCV. DESIGN.md sections 1 and 10.
+The only package of uavpose that imports OpenCV. docs/design.md sections 1 and 10.
 """
 
 from .camera import Camera

@@ -3,7 +3,7 @@
 Keypoints are detected in the raw (distorted) image and moved once into the *ideal* pinhole image
 (same K, no distortion); every later step (matching, PnP, BA) works there with K alone, as ORB-SLAM
 does. Conventions follow Kalibr/EuRoC: ``radtan`` = k1 k2 p1 p2, ``equidistant`` = k1 k2 k3 k4 on
-the angle theta (OpenCV's fisheye model). DESIGN.md section 2 (frame C: z forward, x right, y down).
+the angle theta (OpenCV's fisheye model). docs/design.md section 2 (frame C: z forward, x right, y down).
 Numpy only, so it is cheap to test; the inverse is a vectorised Newton iteration to 1e-12 px-level.
 """
 

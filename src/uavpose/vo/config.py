@@ -1,4 +1,4 @@
-"""Configuration of the monocular VO front end (DESIGN.md sections 1 and 10: ORB-SLAM-style,
+"""Configuration of the monocular VO front end (docs/design.md sections 1 and 10: ORB-SLAM-style,
 no loop closing, bounded map as the paper's modified ORB-SLAM). Units on every field."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Running the VO over a stream or a folder, and writing its trajectory (DESIGN.md sections 9, 10).
+"""Running the VO over a stream or a folder, and writing its trajectory (docs/design.md sections 9, 10).
 
 ``run_vo`` turns (t, image) pairs into a :class:`uavpose.dataset.VoStream` (tracked frames only:
 camera pose in V, quaternion wxyz, segment id) and a summary. ``run_vo_folder`` reads an ASL

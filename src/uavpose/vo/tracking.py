@@ -1,4 +1,4 @@
-"""The monocular VO: per-frame tracking of an ORB-SLAM-style map (DESIGN.md sections 1, 3.4, 7).
+"""The monocular VO: per-frame tracking of an ORB-SLAM-style map (docs/design.md sections 1, 3.4, 7).
 
 Each frame: extract grid-spread ORB features; before a map exists, try the two-view initializer
 against a reference frame; afterwards predict the pose with a constant-velocity model, match by
