@@ -95,9 +95,8 @@ class ScaleConfig:
     # > 0: once min_pairs are in and no pair has been used for this long (the climb is over, and
     # waiting gains nothing), lambda is accepted whatever its sigma and the summary says so
     # (accepted_wide), rather than never fusing the VO; later climbs refine it as before. A VO
-    # that initializes late in the take-off (the front end on paper-outdoor seed 1: 13 pairs,
-    # sigma 2.9 %) otherwise leaves the INS alone: fused x / y 15.5 / 23.4 m, against 0.16 / 2.95 m
-    # with lambda accepted. 0: by max_rel_sigma only (docs/design.md section 6) [s]
+    # that initializes late in the take-off otherwise leaves the INS alone (evidence:
+    # docs/design.md 13.4). 0: by max_rel_sigma only (docs/design.md section 6) [s]
     accept_after_s: float = 3.0
     outlier_sigma: float = 4.0  # a pair further than this many residual sigmas is dropped [-]
     max_tilt_rad: float = math.radians(20.0)  # range readings beyond this tilt are not used [rad]
@@ -108,10 +107,8 @@ class ScaleConfig:
     end_frames: int = 5  # frames averaged at each end of a pair (1 = the paper's single frames) [-]
     # True: later climbs within the sonar's reach re-estimate lambda (T_WV moves with it); False:
     # lambda is the take-off's (the paper). The refit helps a VO whose error over a climb is
-    # centimetres (EuRoC V1_01 with ORB-SLAM2: 4.958 against 4.845 from the take-off alone, truth
-    # 5.0; the uavpose.vo front end on paper-outdoor seed 0: fused y 0.60 m against 1.17 m) and
-    # hurts one with the emulator's metre-level slow error (paper-outdoor, 10 seeds: 1.7 % RMS
-    # against 0.7 %). vision.vo_error_model "markov" refines lambda in the filter instead.
+    # centimetres and hurts one with a metre-level slow error (evidence: docs/design.md 11.12).
+    # vision.vo_error_model "markov" refines lambda in the filter instead.
     reestimate_in_flight: bool = True
 
     def __post_init__(self) -> None:
@@ -161,9 +158,9 @@ class VisionConfig:
     vo_att_drift_C_rad_sqrt_s: tuple[float, float, float] = (0.00265, 0.00197, 0.00216)  # 0.152, 0.113, 0.124 deg/sqrt(s)
     # White position error in C [m]. Not the camera emulator's 5-15 mm: the filter's model of that
     # emulator's slow error, which turns with the camera, is linearized around a heading it does
-    # not know to millimetres, and told "millimetres" it over-trusts the VO and diverges. 0.1 m
-    # was chosen on seeds 100-109 (0.05 / 0.1 / 0.2 m: fused x 0.33 / 0.33 / 0.34 m, y 0.90 /
-    # 0.88 / 0.87 m). With vo_slow_frame "map" the emulator's own 5 / 5 / 15 mm are right.
+    # not know to millimetres, and told "millimetres" it over-trusts the VO and diverges. Chosen
+    # on validation seeds 100-109 (docs/design.md 13.6). With vo_slow_frame "map" the emulator's
+    # own 5 / 5 / 15 mm are right.
     vo_white_p_C_m: tuple[float, float, float] = (0.1, 0.1, 0.1)
     vo_white_theta_C_rad: tuple[float, float, float] = (0.0620, 0.0567, 0.0473)  # 3.55, 3.25, 2.71 deg
     vo_track_white_m: float = 0.78  # white along-track error at >= vo_track_ref_speed_m_s [m]

@@ -38,12 +38,10 @@ class DemoConfig:
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
 
 
-# The filter's VO noise with the front end in the loop (uavpose.vo on rendered frames), from its
-# accuracy measured on paper-outdoor seed 0: per frame (40 ms) 2.0 cm and 0.075 deg RMS of motion
-# error; VO alone after Sim(3) alignment 0.10 m and 0.76 deg (ATE), mostly slow drift, not jitter.
-# sigma_p = that ATE, sigma_theta = 1 deg (the attitude ATE rounded up). Pose NEES stays far above
-# 6 with any white sigma (mean ~7700 here; ~340 with sigma_p = 1 m): the VO's error in W is
-# dominated by biases (the 0.7 % error of the take-off scale, V's tilt), not white noise.
+# The filter's VO noise with the front end in the loop (uavpose.vo on rendered frames): its
+# VO-alone error after Sim(3) alignment (sigma_p) and the attitude's rounded up (sigma_theta).
+# No white sigma makes the pose NEES consistent there: the VO's error in W is dominated by biases
+# (the take-off scale's error, V's tilt), not white noise (docs/design.md 13.15).
 FRONTEND_SIGMA_P_M = 0.1
 FRONTEND_SIGMA_THETA_RAD = float(np.radians(1.0))
 
