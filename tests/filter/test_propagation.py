@@ -25,25 +25,25 @@ def _one_step(s: NominalState, dt: float, n: np.ndarray | None = None) -> Nomina
     return NominalState(ins.p_WB, ins.q_WB, ins.v_WB, s.b_a + nba * dt, s.b_g + nbg * dt)
 
 
-def _numeric_phi(x: NominalState, dt: float, eps: float = 1e-6) -> np.ndarray:
-    """Jacobian of the one-step error map dx -> error(step(inject(x, dx)), step(x)), central differences."""
-    xn = _one_step(x, dt)
-    j = np.empty((15, 15))
-    for i in range(15):
-        e = np.zeros(15)
+def _central_difference(step, n: int, eps: float = 1e-6) -> np.ndarray:
+    """Jacobian of ``e -> error(step(e), step(0))`` for an n-vector ``e``, by central differences."""
+    xn = step(np.zeros(n))
+    j = np.empty((15, n))
+    for i in range(n):
+        e = np.zeros(n)
         e[i] = eps
-        j[:, i] = (error_of(_one_step(inject(x, e), dt), xn) - error_of(_one_step(inject(x, -e), dt), xn)) / (2 * eps)
+        j[:, i] = (error_of(step(e), xn) - error_of(step(-e), xn)) / (2 * eps)
     return j
 
 
-def _numeric_g(x: NominalState, dt: float, eps: float = 1e-6) -> np.ndarray:
-    xn = _one_step(x, dt)
-    j = np.empty((15, 12))
-    for i in range(12):
-        e = np.zeros(12)
-        e[i] = eps
-        j[:, i] = (error_of(_one_step(x, dt, e), xn) - error_of(_one_step(x, dt, -e), xn)) / (2 * eps)
-    return j
+def _numeric_phi(x: NominalState, dt: float) -> np.ndarray:
+    """Jacobian of the one-step error map dx -> error(step(inject(x, dx)), step(x))."""
+    return _central_difference(lambda e: _one_step(inject(x, e), dt), 15)
+
+
+def _numeric_g(x: NominalState, dt: float) -> np.ndarray:
+    """Jacobian of the one-step state in the noise n (held over the step)."""
+    return _central_difference(lambda e: _one_step(x, dt, e), 12)
 
 
 def _filter_matrices(x: NominalState, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
