@@ -300,3 +300,18 @@ def test_range_consistency_can_be_turned_off():
     ds = simulate("short-flight", 0)
     on, off = run_pipeline(ds).counts["range"], run_pipeline(ds, cfg).counts["range"]
     assert off.gated < on.gated and off.used > on.used
+
+
+def test_imu_samples_beyond_any_sensors_range_are_skipped_and_counted():
+    """One gyro value of 1e308 and one accelerometer value of 1e5 m/s^2: corrupt samples, not
+    motion; integrated, the first makes the positions 1e307 and the second a 43 km flight."""
+    ds = simulate("short-flight", 0)
+    clean = run_pipeline(ds)
+    gyro, acc = ds.imu.gyro_rad_s.copy(), ds.imu.acc_m_s2.copy()
+    k = len(gyro) // 2
+    gyro[k, 0], acc[k + 100, 2] = 1e308, 1e5
+    bad = dataclasses.replace(ds, imu=dataclasses.replace(ds.imu, gyro_rad_s=gyro, acc_m_s2=acc))
+    res = run_pipeline(bad)
+    assert res.counts["imu"].dropped == 2 and res.counts["imu"].read == clean.counts["imu"].read
+    assert len(res.t_s) == len(clean.t_s) - 2
+    assert np.abs(res.p_WB[-1] - clean.p_WB[-1]).max() < 0.05

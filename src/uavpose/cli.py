@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
@@ -13,12 +14,23 @@ from pathlib import Path
 from .errors import ConfigError, UavposeError
 
 
+def _seed(text: str) -> int:
+    """A simulation seed: a non-negative integer (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
 def _seeds(args: argparse.Namespace) -> list[int]:
     if args.seeds:
         try:
             a, _, b = args.seeds.partition("-")
-            lo, hi = int(a), int(b or a)
-        except ValueError:
+            lo, hi = _seed(a), _seed(b or a)
+        except (ValueError, argparse.ArgumentTypeError):
             raise UavposeError(f"--seeds: expected A-B (e.g. 0-9), got {args.seeds!r}") from None
         if hi < lo:
             raise UavposeError(f"--seeds: {args.seeds!r} is empty")
@@ -103,6 +115,10 @@ def cmd_vo(args: argparse.Namespace) -> int:
 
     if args.intrinsics is not None and len(args.intrinsics) not in (4, 8):
         raise UavposeError(f"--intrinsics: expected FX FY CX CY [K1 K2 P1 P2], got {len(args.intrinsics)} numbers")
+    if args.intrinsics is not None and not (all(math.isfinite(v) for v in args.intrinsics)
+                                            and min(args.intrinsics[:2]) > 0 and min(args.intrinsics[2:4]) >= 0):
+        raise UavposeError(f"--intrinsics: FX FY must be finite and positive, CX CY finite and >= 0, the "
+                           f"distortion finite; got {' '.join(map(str, args.intrinsics))}")
     intr = args.camera if args.camera else (tuple(args.intrinsics) if args.intrinsics else None)
     s = run_vo_folder(args.input, Path(args.out), intrinsics=intr, times=args.times, overwrite=args.overwrite)
     ms = s["ms_total_mean"]
@@ -162,9 +178,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"VO front end: {f['frames_read']} frames, {f['tracked']} tracked, {f['segments']} segments")
     if s["simulated_streams"]:
         print(f"SIMULATED streams: {', '.join(s['simulated_streams'])}")
+    written = "trajectory.tum, states.csv, summary.json, config.yaml"
     if s.get("report_error"):
-        print(f"report.html not written: {s['report_error']}", file=sys.stderr)
-    print(f"wrote {args.out}/trajectory.tum, states.csv, summary.json, config.yaml, report.html")
+        print(f"uavpose: warning: report.html not written: {s['report_error']}", file=sys.stderr)
+    else:
+        written += ", report.html"
+    print(f"wrote {args.out}/{written}")
     return 0
 
 
@@ -185,7 +204,7 @@ OVERWRITE_HELP = "replace an existing output folder (only one uavpose wrote)"
 def _add_demo(sub) -> None:
     d = sub.add_parser("demo", help="simulate the paper's outdoor flight, fuse it, print Table 2")
     g = d.add_mutually_exclusive_group()
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=_seed, default=0)
     g.add_argument("--seeds", help="a range of seeds A-B; prints the mean")
     d.add_argument("--out", help="output folder (trajectory.tum, metrics.json, config.yaml)")
     d.add_argument("--vo-frontend", action="store_true",
@@ -201,7 +220,7 @@ def _add_demo(sub) -> None:
 def _add_simulate(sub) -> None:
     s = sub.add_parser("simulate", help="write a simulated recording in the EuRoC ASL layout")
     s.add_argument("scenario", help="scenario name, e.g. paper-outdoor")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--out", required=True, help="output folder (DIR/mav0/...)")
     s.add_argument("--images", action="store_true", help="also render grey camera frames into cam0/ (25 Hz, 752x480 PNG)")
     s.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
@@ -248,7 +267,7 @@ def _add_augment(sub) -> None:
     a.add_argument("--range", action="store_true", help="add a simulated downward range sensor (range0)")
     a.add_argument("--mag", action="store_true", help="add a simulated magnetometer (mag0)")
     a.add_argument("--gt", help="ground truth file when the recording has none")
-    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--seed", type=_seed, default=0)
     a.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     a.set_defaults(func=cmd_augment)
 
@@ -296,6 +315,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args))
     except UavposeError as e:
         print(f"uavpose: error: {e}", file=sys.stderr)
+        return 1
+    except OSError as e:  # the environment: a full disk, a folder where a file was meant, permissions
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"uavpose: error: {where}{e.strerror or e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("uavpose: interrupted", file=sys.stderr)

@@ -53,6 +53,10 @@ class ImuConfig:
     gyroscope_random_walk: float = math.radians(10.0 / 3600.0) / 10.0  # [rad/s^2/sqrt(Hz)]
     rate_hz: float = 200.0  # nominal sample rate [Hz]
     max_gap_periods: float = 4.0  # a step longer than this many periods marks imu_gap
+    # Beyond these no UAV IMU measures (the largest MEMS full scales: 2000 deg/s, 32 g): such a
+    # sample is corrupt, and is skipped and counted rather than integrated [rad/s], [m/s^2]
+    gyro_range_rad_s: float = math.radians(2000.0)
+    acc_range_m_s2: float = 32.0 * 9.80665
 
 
 @dataclass(frozen=True)
@@ -296,6 +300,8 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
         data = yaml.safe_load(path.read_text()) or {}
     except OSError as e:
         raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict):

@@ -11,6 +11,7 @@ as a :class:`RunResult` of plain records, copied from the estimator once at the 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
@@ -21,12 +22,14 @@ from .aiding.scale import ScalePair
 from .aiding.vo_frame import VoAnchor
 from .align import AlignmentResult, StaticWindow, find_static_window, fine_alignment
 from .config import Config
-from .dataset import Dataset
-from .errors import FilterError
+from .dataset import Dataset, ImuStream
+from .errors import FilterError, InputError
 from .filter.eskf import Eskf, Idx, Innovation
 from .estimator import Estimator, StreamCounts
 from .geometry import quat_to_rot, quats_to_rots, rots_to_quats
 from .models.range_height import tilt_cosine
+
+log = logging.getLogger(__name__)
 
 __all__ = ["AlignmentRecord", "EventKind", "MeasurementEvent", "RunResult", "ScaleRecord", "StreamCounts",
            "measurement_events", "replay_scale_phase", "run_estimator", "run_pipeline", "scale_in_use"]
@@ -146,6 +149,7 @@ def run_estimator(
 ) -> tuple[RunResult, Estimator]:
     """:func:`run_pipeline`, and the estimator as the data left it (to push more samples into)."""
     cfg = cfg or Config()
+    ds, n_corrupt = _within_sensor_range(ds, cfg)
     window = StaticWindow(*align_window) if align_window else find_static_window(ds.imu, cfg)
     incl = ds.calib.mag_inclination_rad
     alignment = fine_alignment(ds.imu, ds.mag, window, cfg, incl, ds.calib.mag_declination_rad)
@@ -157,6 +161,8 @@ def run_estimator(
     ins_alone = _ins_alone(est.kf, imu, k_start)
     events = measurement_events(ds, est.kf.t_s, with_mag=est.use_mag_heading, vo_from=window.t_start_s)
     _count_unfused(ds, est, window.t_start_s)
+    est.counts["imu"].read += n_corrupt
+    est.counts["imu"].dropped += n_corrupt
     out = _Outputs(len(imu) - k_start)
     snapshots = _run_events(ds, est, events, out, k_start, cfg.filter.snapshot_period_s)
     t_out = imu.t_s[k_start:]
@@ -171,6 +177,26 @@ def run_estimator(
         range_stuck_at=tuple(est.range_stuck_at), config=cfg, ins_alone=ins_alone, vo_world=_vo_world(ds, est),
         snapshots=tuple(snapshots))
     return res, est
+
+
+def _within_sensor_range(ds: Dataset, cfg: Config) -> tuple[Dataset, int]:
+    """``ds`` without the IMU samples beyond any UAV IMU's range (``imu.gyro_range_rad_s``,
+    ``imu.acc_range_m_s2``: corrupt values, one of which would throw the INS kilometres), and
+    how many there were; the filter integrates across the gap they leave."""
+    imu = ds.imu
+    bad = ((np.abs(imu.gyro_rad_s) > cfg.imu.gyro_range_rad_s).any(axis=1)
+           | (np.abs(imu.acc_m_s2) > cfg.imu.acc_range_m_s2).any(axis=1))
+    n = int(bad.sum())
+    if n == 0:
+        return ds, 0
+    if n == len(imu):
+        raise InputError(f"imu: every sample is beyond the sensor's range (|gyro| > {cfg.imu.gyro_range_rad_s:.1f} rad/s "
+                         f"or |acc| > {cfg.imu.acc_range_m_s2:.1f} m/s^2): wrong units?")
+    i = int(np.argmax(bad))
+    log.warning("imu: %d sample(s) beyond the sensor's range skipped (first at t = %.3f s: gyro %s rad/s, acc %s m/s^2)",
+                n, imu.t_s[i], np.array2string(imu.gyro_rad_s[i], precision=3), np.array2string(imu.acc_m_s2[i], precision=3))
+    keep = ~bad
+    return dataclasses.replace(ds, imu=ImuStream(imu.t_s[keep], imu.gyro_rad_s[keep], imu.acc_m_s2[keep])), n
 
 
 def _count_unfused(ds: Dataset, est: Estimator, t_window_s: float) -> None:

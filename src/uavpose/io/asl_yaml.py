@@ -78,7 +78,10 @@ def imu_noise(d: dict, source: str, rate_key: str = "rate_hz") -> ImuConfig:
     for k, v in zip(keys, vals):
         if v <= 0:
             raise InputError(f"{source}: field {k!r} must be positive, got {v}")
-    return ImuConfig(*vals, rate_hz=number(d, rate_key, source, 200.0))
+    rate_hz = number(d, rate_key, source, 200.0)
+    if rate_hz <= 0:
+        raise InputError(f"{source}: field {rate_key!r} must be positive, got {rate_hz}")
+    return ImuConfig(*vals, rate_hz=rate_hz)
 
 
 def camera_model(intrinsics: Any, resolution: Any, model: str, coeffs: Any, source: str,

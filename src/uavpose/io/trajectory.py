@@ -62,6 +62,11 @@ EUROC_GT_HEADER = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w
                    "b_a_RS_S_z [m s^-2]")
 
 
+MAX_COORDINATE_M = 1e7
+"""Larger positions are no local trajectory's (ten thousand kilometres): a corrupt value, refused
+before an alignment's SVD spends minutes on it."""
+
+
 def _read_only(a: np.ndarray, name: str, width: int | None, n: int | None) -> np.ndarray:
     """A finite float copy of ``a`` of shape (n,) or (n, width), made read-only."""
     a = np.array(a, dtype=float, copy=True)
@@ -72,6 +77,10 @@ def _read_only(a: np.ndarray, name: str, width: int | None, n: int | None) -> np
     if not np.isfinite(a).all():
         row = int(np.argwhere(~np.isfinite(a))[0][0])
         raise InputError(f"trajectory.{name}: non-finite value at row {row}")
+    if name == "p" and len(a) and np.abs(a).max() > MAX_COORDINATE_M:
+        row = int(np.argwhere(np.abs(a) > MAX_COORDINATE_M)[0][0])
+        raise InputError(f"trajectory.p: |coordinate| above {MAX_COORDINATE_M:g} m at row {row} "
+                         f"({a[row].tolist()}): not a local trajectory")
     a.flags.writeable = False
     return a
 
@@ -194,6 +203,15 @@ def detect_format(path: str | Path) -> str:
     raise InputError(f"{path}: no data rows (trajectory)")
 
 
+def _refuse_far_positions(tab, path: Path) -> None:
+    """A position beyond :data:`MAX_COORDINATE_M` is a corrupt row: refused with the file's line."""
+    far = np.abs(tab.values[:, 0:3]).max(axis=1) > MAX_COORDINATE_M if len(tab.values) else np.zeros(0, bool)
+    if far.any():
+        i = int(np.argmax(far))
+        raise InputError(f"{path}: line {int(tab.line_no[i])}: |coordinate| above {MAX_COORDINATE_M:g} m "
+                         f"({tab.values[i, 0:3].tolist()}): not a local trajectory")
+
+
 def read_trajectory(path: str | Path, fmt: str = "auto", times: str | Path | None = None,
                     t0_ns: int | None = None) -> Trajectory:
     """Read a trajectory file; ``fmt`` one of ``auto``, ``tum``, ``orbslam3``, ``kitti``, ``euroc_gt``.
@@ -207,6 +225,7 @@ def read_trajectory(path: str | Path, fmt: str = "auto", times: str | Path | Non
         tab = read_table(path, 8, sep=None, time_unit="s" if fmt == "tum" else "ns")
         tab = tab.drop(unit_quaternion_rows(tab.values[:, 3:7]), "quaternion is not unit")
         tab = finish(tab, fmt)
+        _refuse_far_positions(tab, path)
         q = quat_xyzw_to_wxyz(tab.values[:, 3:7])
         return _from_ns(tab, tab.values[:, 0:3], q, t0_ns)
     if fmt == "euroc_gt":
@@ -216,6 +235,7 @@ def read_trajectory(path: str | Path, fmt: str = "auto", times: str | Path | Non
         if not full:  # a mix of 8- and 17-column rows: keep only the pose
             tab.values = tab.values[:, :7]
         tab = finish(tab, fmt)
+        _refuse_far_positions(tab, path)
         extra = {}
         if full:
             extra = {"v": tab.values[:, 7:10], "b_g": tab.values[:, 10:13], "b_a": tab.values[:, 13:16]}
