@@ -211,3 +211,25 @@ def test_markov_frame_turns_the_noise_not_the_state() -> None:
     np.testing.assert_allclose(P[18:21, 18:21], M @ np.diag(sigma**2) @ M.T / 900.0, atol=1e-8)
     with pytest.raises(FilterError, match="state.other"):
         kf.set_markov_frame("other", M)
+
+
+def test_a_block_cloned_again_takes_its_new_covariance_and_keeps_the_rest() -> None:
+    rng = np.random.default_rng(SEED + 21)
+    kf = make_filter(random_state(rng), random_spd(rng), 1.0)
+    J0 = 0.3 * rng.normal(size=(3, 15))
+    kf.add_block("a", "vec", np.zeros(3), J0, random_spd(rng, 3, 1e-3), Constant())
+    kf.add_block("b", "vec", np.ones(3), np.zeros((3, 18)), random_spd(rng, 3, 1e-2), Constant())
+    P0 = kf.P.copy()
+    J = np.zeros((3, 21))
+    J[:, 0:15] = 0.2 * rng.normal(size=(3, 15))
+    J[:, 18:21] = np.eye(3)  # from the other block too
+    P_own = 1e-4 * np.eye(3)
+    kf.reclone_block("a", np.full(3, 2.0), J, P_own)
+    a, rest = slice(15, 18), np.r_[0:15, 18:21]
+    np.testing.assert_allclose(kf.P[np.ix_(rest, rest)], P0[np.ix_(rest, rest)], atol=1e-15)
+    np.testing.assert_allclose(kf.P[a, rest], (J @ P0)[:, rest], atol=1e-12)
+    np.testing.assert_allclose(kf.P[a, a], J @ P0 @ J.T + P_own, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(kf.P) > 0) and np.array_equal(kf.aug_x["a"], np.full(3, 2.0))
+    J[0, 15] = 1.0
+    with pytest.raises(FilterError, match="old value"):
+        kf.reclone_block("a", np.zeros(3), J, P_own)

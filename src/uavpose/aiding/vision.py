@@ -115,23 +115,20 @@ class VisionAiding:
         self.rejected_r_p.append(np.asarray(rec.r[:3], float))
         reset_s = self.cfg.vision.vo_reset_after_s
         if reset_s > 0.0 and t_s - self.rejected_since_s >= reset_s:
-            self.reanchor(kf, t_s, p_VC)
+            self.reanchor(kf, t_s, p_VC, R_VC)
 
-    def reanchor(self, kf: Eskf, t_s: float, p_VC: np.ndarray) -> None:
+    def reanchor(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray) -> None:
         """Move V's origin in W by the mean position residual of the poses rejected in a row, and
         anchor V at this pose: after ``vision.vo_reset_after_s`` of rejection the VO's map is taken
         to have jumped (as PX4's EKF2 resets to external vision after a fusion timeout). Anchored
         here, a later change of the scale turns about this pose, not about one from before the
         jump. Only the translation: a rotation taken from one frame would carry that frame's
-        attitude error into every later pose; the scale and the VO's error states are kept (their
-        covariance too: the anchor's is then only approximate)."""
+        attitude error into every later pose; the scale and the VO's error states are kept."""
         shift = -np.mean(self.rejected_r_p, axis=0)
         log.warning("VO rejected for %.2f s (since t = %.2f s): V moved by %.2f m in W at t = %.2f s",
                     t_s - self.rejected_since_s, self.rejected_since_s, float(np.linalg.norm(shift)), t_s)
         if self.anchor_states:
-            R_WV, lam = kf.aug_x["theta_WV"], float(kf.aug_x["lambda"][0])
-            kf.shift_block("p_WC0", lam * R_WV @ (p_VC - self.first.p_VC) + shift)
-            self.first = dataclasses.replace(self.first, p_VC=p_VC)
+            self._reclone_origin(kf, p_VC, R_VC, shift)
         else:
             a = self.anchor
             p_WC = a.T_WV(self.scale_value)[:3, :3] @ (self.scale_value * p_VC) + a.T_WV(self.scale_value)[:3, 3]
@@ -139,6 +136,19 @@ class VisionAiding:
         self.pairs.frames.clear()
         self.rejected_since_s, self.rejected_r_p = None, []
         self.resets.append(t_s)
+
+    def _reclone_origin(self, kf: Eskf, p_VC: np.ndarray, R_VC: np.ndarray, shift: np.ndarray) -> None:
+        """The anchored model: V's origin ``p_WC0`` re-based at this pose and cloned again from
+        the state that predicts it, ``p_WC0 = p^_WC + E e + t + psi + w`` (the visual pose's
+        predicted position, docs/design.md 3.7), its noise the mean residual's."""
+        R_WV, lam = kf.aug_x["theta_WV"], float(kf.aug_x["lambda"][0])
+        value = kf.aug_x["p_WC0"] + lam * R_WV @ (p_VC - self.first.p_VC) + shift
+        self.first = dataclasses.replace(self.first, p_VC=p_VC)
+        _, H, R = self.errors.measurement(kf, p_VC, R_VC, p_VC)
+        J = H[0:3].copy()
+        for name in ("p_WC0", "theta_WV", "lambda"):  # what the measured side holds, at d = 0
+            J[:, kf.aug_slice(name)] = 0.0
+        kf.reclone_block("p_WC0", value, J, R[0:3, 0:3] / len(self.rejected_r_p))
 
     def _frame_known(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray,
                      segment: int) -> bool:

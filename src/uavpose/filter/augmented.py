@@ -162,6 +162,20 @@ def clone_covariance(P: np.ndarray, J: np.ndarray, P_own: np.ndarray) -> np.ndar
     return 0.5 * (out + out.T)
 
 
+def reclone_covariance(P: np.ndarray, cols: slice, J: np.ndarray, P_own: np.ndarray) -> np.ndarray:
+    """The covariance with the block in ``cols`` cloned again, ``e = J dx + w``: its rows and
+    columns ``J P``, its own block ``J P J^T + P_own``. ``J`` must be zero on the block's own
+    columns (the new value does not depend on the old)."""
+    if np.any(J[:, cols] != 0.0):
+        raise FilterError("a block cloned again may not depend on its old value")
+    JP = J @ P
+    out = P.copy()
+    out[cols, :] = JP
+    out[:, cols] = JP.T
+    out[cols, cols] = JP @ J.T + P_own
+    return 0.5 * (out + out.T)
+
+
 def drop_blocks(P: np.ndarray) -> np.ndarray:
     """The covariance with every augmented block marginalized out: the core's alone."""
     return P[:Idx.N, :Idx.N].copy()

@@ -26,6 +26,7 @@ from .augmented import (
     advance_blocks,
     clone_covariance,
     drop_blocks,
+    reclone_covariance,
     inject_blocks,
     new_block,
     reset_jacobian_full,
@@ -150,12 +151,19 @@ class Eskf:
                 return
         raise FilterError(f"state.{name}: no Gauss-Markov block that a {np.shape(M)} noise frame fits")
 
-    def shift_block(self, name: str, delta: np.ndarray) -> None:
-        """Move the nominal value of the vector block ``name`` by ``delta`` (a reset of that state,
-        as a jump of the VO's map needs); its covariance is kept."""
-        if name not in self.aug_x or np.shape(delta) != np.shape(self.aug_x[name]):
-            raise FilterError(f"state.{name}: no vector block of shape {np.shape(delta)} to shift")
-        self.aug_x[name] = self.aug_x[name] + np.asarray(delta, float)
+    def reclone_block(self, name: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray) -> None:
+        """Set the vector block ``name`` anew, ``e = J dx + w`` (a reset of that state, as a jump
+        of the VO's map needs: the block is cloned again from the rest of the state)."""
+        sl = self.aug_slice(name)
+        value, J, P_own = (np.asarray(a, float) for a in (value, J, P_own))
+        k = sl.stop - sl.start
+        if value.shape != self.aug_x[name].shape or J.shape != (k, self.P.shape[0]) or P_own.shape != (k, k):
+            raise FilterError(f"state.{name}: a {k}-vector block needs a ({k}, {self.P.shape[0]}) J and a ({k}, {k}) P_own")
+        P = reclone_covariance(self.P, sl, J, P_own)
+        if not np.isfinite(P).all() or (np.diag(P) <= 0).any():
+            raise FilterError(f"state.{name}: cloning it again gave an invalid covariance")
+        self.P = P
+        self.aug_x[name] = value
 
     def drop_augmented(self) -> None:
         """Marginalize every augmented state out (a new VO map: docs/design.md 7)."""
