@@ -52,6 +52,30 @@ def static_thresholds(cfg: Config) -> tuple[float, float]:
     return acc_thr, gyro_thr
 
 
+def not_static_because(imu: ImuStream, window: StaticWindow, cfg: Config) -> str | None:
+    """Why the IMU is not still over ``window`` (a window the user gave), or None when it is: one
+    shorter than ``align.window_s``, an accelerometer norm that varies or is not gravity, a gyro
+    rate that varies (the detector's thresholds, docs/design.md 5.1). A steady gyro rate is not
+    refused: given a window, a large turn-on bias is the user's to know."""
+    a = cfg.align
+    if window.t_end_s - window.t_start_s < a.window_s:
+        return f"{window.t_end_s - window.t_start_s:.3f} s is shorter than align.window_s ({a.window_s} s)"
+    i0, i1 = np.searchsorted(imu.t_s, [window.t_start_s, window.t_end_s])
+    if i1 - i0 < 3:
+        return f"it holds {i1 - i0} IMU samples"
+    acc_thr, gyro_thr = static_thresholds(cfg)
+    an = np.linalg.norm(imu.acc_m_s2[i0:i1], axis=1)
+    gyro_std = float(np.linalg.norm(imu.gyro_rad_s[i0:i1] - imu.gyro_rad_s[i0:i1].mean(axis=0), axis=1).mean())
+    if an.std() >= acc_thr:
+        return f"the accelerometer norm varies by {an.std():.3g} m/s^2 (std; still below {acc_thr:.3g})"
+    if abs(an.mean() - cfg.filter.gravity_m_s2) >= a.acc_norm_tol_m_s2:
+        return (f"the accelerometer norm is {an.mean():.3f} m/s^2, not gravity ({cfg.filter.gravity_m_s2} "
+                f"+- {a.acc_norm_tol_m_s2}): wrong units, or not at rest")
+    if gyro_std >= gyro_thr:
+        return f"the gyro rate varies by {gyro_std:.3g} rad/s (mean deviation; still below {gyro_thr:.3g}): moving"
+    return None
+
+
 def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
     """First run of static sliding windows (step a quarter window) lasting ``min_static_s``."""
     a: AlignConfig = cfg.align
@@ -86,8 +110,22 @@ def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
         return StaticWindow(float(run_start), float(run_end))
     raise InputError(
         f"imu: no static window of {a.min_static_s} s found (thresholds: acc-norm std {acc_thr:.3g} m/s^2, "
-        f"gyro-norm mean {gyro_thr:.3g} rad/s); give one with --align-window T0 T1"
+        f"gyro-norm mean {gyro_thr:.3g} rad/s){_units_hint(acc_norm, gyro_norm, gyro_thr, cfg)}; give one with "
+        "--align-window T0 T1"
     )
+
+
+def _units_hint(acc_norm: np.ndarray, gyro_norm: np.ndarray, gyro_thr: float, cfg: Config) -> str:
+    """What in the data says its units are wrong: an accelerometer norm far from gravity, a gyro
+    that turns faster than a hand can turn it for the whole recording."""
+    g, hints = cfg.filter.gravity_m_s2, []
+    acc_med, gyro_med = float(np.median(acc_norm)), float(np.median(gyro_norm))
+    if not 0.5 * g < acc_med < 2.0 * g:
+        hints.append(f"the accelerometer norm's median is {acc_med:.3g} m/s^2, not about {g} (units not m/s^2?)")
+    if gyro_med > 10.0 * gyro_thr:
+        hints.append(f"the gyro norm's median {gyro_med:.3g} rad/s is {gyro_med / gyro_thr:.0f} times the threshold "
+                     "(units deg/s, not rad/s? or a turn-on bias: raise align.gyro_mean_floor_rad_s)")
+    return "; " + "; ".join(hints) if hints else ""
 
 
 def world_field_direction(inclination_rad: float, declination_rad: float) -> np.ndarray:

@@ -42,10 +42,14 @@ def _without(ds: Dataset, t0: float, t1: float) -> Dataset:
         t_arrival_s=None if vo.t_arrival_s is None else vo.t_arrival_s[keep]))
 
 
-def _check_jump(seed: int, jump_m: float) -> None:
+def _flight(seed: int):
+    """The demo's flight and its undisturbed run."""
     cfg = DemoConfig()
     ds = simulate(cfg.scenario, seed, cfg.sim)
-    clean = run_pipeline(ds, cfg.estimator)
+    return cfg, ds, run_pipeline(ds, cfg.estimator)
+
+
+def _check_jump(cfg: DemoConfig, ds: Dataset, clean, jump_m: float) -> None:
     res = run_pipeline(_with_jump(ds, jump_m), cfg.estimator)
     t, ok = _vo_updates(res)
     after = t >= T_FAULT_S
@@ -62,13 +66,10 @@ def _check_jump(seed: int, jump_m: float) -> None:
 
 @pytest.mark.slow
 def test_a_20_m_jump_of_the_vo_map_is_rejected_and_fusion_resumes_within_5_s():
-    _check_jump(0, 20.0)
+    _check_jump(*_flight(0), 20.0)
 
 
-def _check_dropout(seed: int) -> None:
-    cfg = DemoConfig()
-    ds = simulate(cfg.scenario, seed, cfg.sim)
-    clean = run_pipeline(ds, cfg.estimator)
+def _check_dropout(cfg: DemoConfig, ds: Dataset, clean) -> None:
     res = run_pipeline(_without(ds, T_FAULT_S, T_FAULT_S + 5.0), cfg.estimator)
     assert res.vo_resets == ()
     err, err_clean = _position_error(ds, res), _position_error(ds, clean)
@@ -82,11 +83,12 @@ def _check_dropout(seed: int) -> None:
 
 @pytest.mark.slow
 def test_a_5_s_vo_dropout_stays_within_3_sigma_and_recovers_within_10_s():
-    _check_dropout(0)
+    _check_dropout(*_flight(0))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(10))
 def test_faults_on_ten_seeds(seed):
-    _check_jump(seed, 20.0)
-    _check_dropout(seed)
+    flight = _flight(seed)
+    _check_jump(*flight, 20.0)
+    _check_dropout(*flight)

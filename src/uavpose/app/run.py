@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..align import StaticWindow, find_static_window
+from ..align import StaticWindow, find_static_window, not_static_because
 from ..config import Config, load_yaml
 from ..dataset import Calibration, Dataset, RangeStream, VoStream
 from ..errors import InputError
@@ -158,7 +158,12 @@ def static_window(ds: Dataset, cfg: Config, align_window: tuple[float, float] | 
     if not (0.0 <= t0 < t1 <= span):
         raise InputError(f"--align-window: need 0 <= T0 < T1 <= {span:.3f} s (seconds since the first IMU "
                          f"stamp), got {t0} {t1}")
-    return StaticWindow(t0 + float(t_imu[0]), t1 + float(t_imu[0]))
+    window = StaticWindow(t0 + float(t_imu[0]), t1 + float(t_imu[0]))
+    why = not_static_because(ds.imu, window, cfg)
+    if why is not None:
+        raise InputError(f"--align-window {t0:g} {t1:g}: not a static window: {why} (the thresholds are "
+                         "align.* in the config)")
+    return window
 
 
 def range_axis_from_gravity(ds: Dataset, window: StaticWindow) -> np.ndarray:

@@ -79,6 +79,8 @@ def read_csv_columns(path: Path, required: tuple[str, ...] = ()) -> dict[str, np
         lines = Path(path).read_text().splitlines()
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e})") from e
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a text file (byte {e.start} is not UTF-8)") from None
     lines = [ln for ln in lines if ln.strip()]
     if not lines:
         raise InputError(f"{path}: empty file, expected a header row")

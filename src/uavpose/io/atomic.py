@@ -12,11 +12,15 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, TextIO
 
+from ..errors import InputError
+
 
 @contextmanager
 def atomic_open(path: str | Path, mode: str = "w") -> Iterator[TextIO]:
     """Open a temporary file beside ``path``; on success rename it to ``path``, else remove it."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; give a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     umask = os.umask(0)
