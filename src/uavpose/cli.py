@@ -178,6 +178,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"VO front end: {f['frames_read']} frames, {f['tracked']} tracked, {f['segments']} segments")
     if s["simulated_streams"]:
         print(f"SIMULATED streams: {', '.join(s['simulated_streams'])}")
+    for w in s.get("warnings", []):
+        print(f"uavpose: warning: {w}", file=sys.stderr)
     written = "trajectory.tum, states.csv, summary.json, config.yaml"
     if s.get("report_error"):
         print(f"uavpose: warning: report.html not written: {s['report_error']}", file=sys.stderr)

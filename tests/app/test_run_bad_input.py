@@ -117,3 +117,29 @@ def test_a_report_that_fails_is_not_said_to_be_written(tmp_path, capsys, monkeyp
     cap = capsys.readouterr()
     assert "report.html" not in cap.out and "report.html not written" in cap.err
     assert json.loads((tmp_path / "out/summary.json").read_text())["report"] is None
+
+
+def _with_range(flight: Path, tmp_path: Path, edit) -> Path:
+    """The flight's recording with its range0 readings edited by ``edit(values)``."""
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(flight, rec)
+    (rec / ".uavpose-output").unlink()
+    csv = rec / "mav0/range0/data.csv"
+    lines = csv.read_text().splitlines()
+    rows = [ln.split(",") for ln in lines[1:]]
+    values = edit(np.array([float(r[1]) for r in rows]))
+    csv.write_text("\n".join([lines[0]] + [f"{r[0]},{float(v)!r}" for r, v in zip(rows, values)]) + "\n")
+    return rec
+
+
+@pytest.mark.parametrize("what, edit", [("all zero", np.zeros_like), ("all NaN", lambda v: np.full_like(v, np.nan))])
+def test_a_vo_never_fused_ends_with_a_warning_that_says_why(flight, tmp_path, capsys, what, edit):
+    rec = _with_range(flight, tmp_path, edit)
+    assert main(["run", str(rec), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "uavpose: warning: VO: none of its" in err and "the scale was never accepted" in err, what
+    assert "uavpose: warning: range: none of its" in err
+    s = json.loads((tmp_path / "out/summary.json").read_text())
+    assert any(w.startswith("VO: none") for w in s["warnings"])

@@ -65,11 +65,39 @@ def scale_summary(res: RunResult) -> dict:
             "accepted_wide": sc.accepted_wide, "fusing_since_s": sc.fusing_since_s}
 
 
+def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
+    """What a user must hear about a run: a source that was given and never fused (and why), a
+    VO map that jumped, a range sensor that stuck, IMU samples skipped, a corrupt file."""
+    out, c = [], res.counts
+    if ds.vo is not None and len(ds.vo) and c["vo"].used == 0:
+        v = c["vo"]
+        why = ("the scale was never accepted (" + f"{res.scale.n_used} of {len(res.scale.pairs)} height-change "
+               "pairs used: no range sensor, no climb within its reach, or too few pairs)" if not res.scale.accepted
+               else f"{v.gated} gated, {v.unused} unused, {v.late} late, {v.dropped} malformed")
+        out.append(f"VO: none of its {len(ds.vo)} poses was fused: {why}; the position is the INS's alone")
+    if ds.range is not None and len(ds.range) and c["range"].used == 0:
+        r = c["range"]
+        out.append(f"range: none of its {len(ds.range)} readings was fused ({r.unused} not valid: non-finite, out "
+                   f"of [range_min_m, range_max_m] or tilted; {r.gated} gated)")
+    if res.vo_resets:
+        out.append(f"VO: rejected for vision.vo_reset_after_s {len(res.vo_resets)} time(s), its frame moved at "
+                   f"t = {', '.join(f'{t:.2f}' for t in res.vo_resets[:5])} s (a map jump)")
+    if res.range_stuck_at:
+        out.append(f"range: the sensor stuck {len(res.range_stuck_at)} time(s), first at t = {res.range_stuck_at[0]:.2f} s")
+    if c["imu"].dropped:
+        out.append(f"imu: {c['imu'].dropped} sample(s) beyond the sensor's range skipped")
+    if ds.meta.get("file_corrupt"):
+        out.append(f"{ds.meta.get('source', 'input')}: corrupt file, only what parsed was used")
+    return out
+
+
 def run_summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_source: str, range_axis: str,
                 align_window) -> dict:
-    """``summary.json`` of a run without its replay, front end and truth blocks (:mod:`uavpose.app.run`)."""
+    """``summary.json`` of a run without its replay, front end and truth blocks (:mod:`uavpose.app.run`);
+    ``warnings`` only when there are some."""
     sim = sorted(set(ds.meta.get("simulated_streams", [])))
-    return {
+    warnings = fusion_warnings(ds, res)
+    return ({"warnings": warnings} if warnings else {}) | {
         "dataset": ds.name, "t0_ns": int(ds.t0_ns), "sources": sources,
         "time": "files carry absolute seconds t0_ns*1e-9 + t_s; t_s below: seconds since t0_ns",
         "simulated_streams": sim,
@@ -85,4 +113,4 @@ def run_summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_sou
     }
 
 
-__all__ = ["alignment_summary", "run_summary", "scale_summary", "stream_summary"]
+__all__ = ["alignment_summary", "fusion_warnings", "run_summary", "scale_summary", "stream_summary"]

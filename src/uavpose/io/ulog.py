@@ -177,4 +177,9 @@ def read_ulog(path: str | Path, calib: Calibration | None = None) -> Dataset:
     if calib is None:
         calib = Calibration(T_BC=np.eye(4), **found)
     meta = {"source": str(path), "format": "ulog", "simulated": False, "file_corrupt": bool(ulog.file_corruption)}
-    return build_dataset(s, calib, path.stem, meta, source=str(path))
+    ds = build_dataset(s, calib, path.stem, meta, source=str(path))
+    if ulog.file_corruption:
+        span = float(ds.imu.t_s[-1] - ds.imu.t_s[0]) if len(ds.imu) else 0.0
+        log.warning("%s: corrupt ULog (pyulog found corrupt data): only what parsed is used, %d IMU samples over "
+                    "%.1f s, %d VO poses", path, len(ds.imu), span, len(ds.vo) if ds.vo is not None else 0)
+    return ds
