@@ -98,6 +98,11 @@ class Estimator:
         return self.vision.anchor
 
     @property
+    def fusion_anchor(self) -> VoAnchor | None:
+        """The anchor as fusion began (before any map reset moved it)."""
+        return self.vision.fusion_anchor
+
+    @property
     def scale_value(self) -> float | None:
         return self.vision.scale_value
 

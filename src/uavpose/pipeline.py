@@ -105,6 +105,7 @@ class RunResult:
     innovations: tuple[Innovation, ...]
     scale: ScaleRecord
     anchor: VoAnchor | None  # T_WV's anchor of the VO segment in use at the end
+    fusion_anchor: VoAnchor | None  # the anchor as fusion began, before any map reset moved it
     vo_alone_frame: tuple[float, np.ndarray] | None  # (lambda, T_WV) for VO alone
     vo_resets: tuple[float, ...]  # times V was anchored again after a long VO rejection (vision.vo_reset_after_s)
     range_stuck_at: tuple[float, ...]  # times a stuck range sensor was detected (vision.range_stuck_s)
@@ -173,6 +174,7 @@ def run_estimator(
         counts={k: dataclasses.replace(c) for k, c in est.counts.items()},
         update_counts=est.kf.counts,
         innovations=tuple(est.kf.innovations), scale=_scale_record(est), anchor=est.anchor,
+        fusion_anchor=est.fusion_anchor,
         vo_alone_frame=est.vo_alone_frame(), vo_resets=tuple(est.vo_resets),
         range_stuck_at=tuple(est.range_stuck_at), config=cfg, ins_alone=ins_alone, vo_world=_vo_world(ds, est),
         snapshots=tuple(snapshots))
@@ -356,7 +358,7 @@ def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunRes
     lam = scale_in_use(res)[0]
     lam_acc = float(lam[int(np.argmax(np.isfinite(lam)))])
     first = run_pipeline(ds, cfg, align_window=(res.alignment.window.t_start_s, res.alignment.window.t_end_s),
-                         fixed_vo_frame=(lam_acc, res.anchor.T_WV(lam_acc)))
+                         fixed_vo_frame=(lam_acc, res.fusion_anchor.T_WV(lam_acc)))
     sel = res.t_s < since
     if len(first.t_s) != len(res.t_s) or not sel.any():
         return res, None

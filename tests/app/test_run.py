@@ -91,6 +91,24 @@ def test_euroc_v101_ate_and_scale(euroc, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
 
 
+@needs_data
+@pytest.mark.slow
+def test_euroc_v101_with_a_100_m_vo_jump_keeps_its_ate(euroc, tmp_path):
+    """One 100 m jump of the VO halfway (a map that relocalized): rejected, V moved once, ATE
+    within 20 % of the clean run's, a warning that says so."""
+    peer = read_trajectory(euroc["vo"])
+    p = np.array(peer.p)
+    p[peer.t_s >= peer.t_s[0] + 0.5 * (peer.t_s[-1] - peer.t_s[0]), 0] += 100.0 / VO_FACTOR
+    jumped = tmp_path / "vo_jump.tum"
+    write_tum_file(Trajectory(peer.t_s, p, peer.q_wxyz, peer.t0_ns), jumped)
+    clean = run_recording(euroc["aug"], tmp_path / "clean", vo=euroc["vo"], config_path=euroc["config"])
+    s = run_recording(euroc["aug"], tmp_path / "jump", vo=jumped, config_path=euroc["config"])
+    ate, ate_clean = s["metrics"]["ate_se3_rmse_m"], clean["metrics"]["ate_se3_rmse_m"]
+    assert ate <= 1.2 * ate_clean, (ate, ate_clean)  # measured 0.0628 against 0.0611 m
+    assert s["streams"]["vo"]["used"] > 0.95 * clean["streams"]["vo"]["used"]
+    assert any(w.startswith("VO: rejected for vision.vo_reset_after_s") for w in s["warnings"])
+
+
 def _trimmed(ds: Dataset, t_end: float) -> Dataset:
     """The first ``t_end`` seconds of a dataset (for the quicker bag comparison)."""
     def cut(stream, **fields):

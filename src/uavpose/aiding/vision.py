@@ -66,6 +66,7 @@ class VisionAiding:
         self.rejected_since_s: float | None = None  # first of the VO poses gated in a row
         self.rejected_r_p: list[np.ndarray] = []  # their position residuals in W [m]
         self.resets: list[float] = []  # times T_WV was anchored again after a long rejection
+        self.fusion_anchor: VoAnchor | None = None  # the first anchor, as fusion began (the replay's)
         self.anchor_states = cfg.vision.vo_error_model == "markov" and fixed_vo_frame is None
         self.errors = VoErrorStates(cfg.vision, calib.T_BC)
         if fixed_vo_frame is not None:
@@ -161,6 +162,8 @@ class VisionAiding:
                 self.scale_accepted_wide = True
             self._apply_scale(t_s)
             self.anchor = self.anchor_at_first(segment)
+            if self.fusion_anchor is None:
+                self.fusion_anchor = self.anchor
             self.pairs.frames.clear()
             if self.anchor_states:
                 self.errors.add_scale(kf, self.scale_value, self.scale_sigma)
