@@ -166,6 +166,17 @@ def quat_wxyz_to_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate([q_wxyz[..., 1:4], q_wxyz[..., 0:1]], axis=-1)
 
 
+def quats_to_rotvecs(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) of unit quaternions ``[w, x, y, z]`` (N, 4), angle in [0, pi]."""
+    q = np.where(q_wxyz[:, :1] < 0.0, -q_wxyz, q_wxyz)
+    v = q[:, 1:]
+    s = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(s, q[:, 0])
+    # angle / s -> 2 / w as s -> 0 (the first-order series)
+    factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / q[:, 0])
+    return v * factor[:, None]
+
+
 def quats_mul(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
     """Row-wise Hamilton product ``q_a ⊗ q_b`` of ``[w, x, y, z]`` arrays, broadcasting (.., 4)."""
     a, b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.stats import chi2, gamma
 
 from ..errors import InputError
-from ..geometry import quats_mul
+from ..geometry import quats_mul, quats_to_rotvecs
 
 
 def _rows(name: str, a: Any, width: int) -> np.ndarray:
@@ -28,17 +28,6 @@ def _rows(name: str, a: Any, width: int) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != width:
         raise InputError(f"consistency: {name} must be (N, {width}), got {np.shape(a)}")
     return a
-
-
-def quats_to_rotvecs(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation vectors (N, 3) of unit quaternions ``[w, x, y, z]`` (N, 4), angle in [0, pi]."""
-    q = np.where(q_wxyz[:, :1] < 0.0, -q_wxyz, q_wxyz)
-    v = q[:, 1:]
-    s = np.linalg.norm(v, axis=1)
-    angle = 2.0 * np.arctan2(s, q[:, 0])
-    # angle / s -> 2 / w as s -> 0 (the first-order series)
-    factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / q[:, 0])
-    return v * factor[:, None]
 
 
 def attitude_error(q_est: np.ndarray, q_gt: np.ndarray) -> np.ndarray:

@@ -132,20 +132,17 @@ class VoSimConfig:
     (e) carries 27 % of the y variance (0.78 m at full speed, 0.61 m RMS over the flight) and
     (b)+(d) the rest. Not "white ~half": white jitter of the table's size in every direction
     (~1 m, 0.35 m of it vertical through the 20 deg tilt) would swamp the 0.34 m height changes
-    of the take-off pairs and bias the paper's own scale estimate low (measured: lambda 6.4
-    instead of 18.3); ORB-SLAM's frame-to-frame jitter is centimetres.
+    of the take-off pairs and bias the paper's own scale estimate low (docs/design.md 12.1);
+    ORB-SLAM's frame-to-frame jitter is centimetres.
     Per flight, not per ensemble (``per_flight_rms``): the paper's row is one flight's RMSE, so
     each simulated flight has the configured level of (b) and (d) and only their shapes are
-    random. Free draws made VO alone vary +-45 % between seeds (seed 0: x +134 %, y +75 %);
-    with the level fixed, 20 seeds span x 0.36-0.58 m and y 0.88-1.49 m. What still varies is
+    random (free draws vary far more between seeds: docs/design.md 12.1). What still varies is
     how (b) and (d), both along-track, add or cancel. (d) is 0.0006/sqrt(s) (0.7 % after 125 s,
-    the size of ORB-SLAM's scale drift over ~100 m); twice that made y span 0.66-1.70 m.
+    the size of ORB-SLAM's scale drift over ~100 m).
     x RMSE < y RMSE because the flight runs mostly north (y) with the camera looking forward:
     the optical-axis errors (b, e) and the scale drift (d) are along-track.
     Position error is NOT coupled to attitude error (a real VO's heading drift would bend its
     path; this emulator keeps the two independent so each can be sized from the table).
-    Measured (vo_alone_rmse: true lambda and T_WV, paper-outdoor, seeds 0-19): x 0.475 m,
-    y 1.168 m, roll 2.89, pitch 3.82, yaw 3.39 deg; seeds 0-9: x 0.464 m, y 1.134 m.
     Latency: 40 ms image-to-pose (ORB-SLAM tracking at 25 Hz on a small on-board computer).
     """
 
@@ -178,7 +175,7 @@ class VoSimConfig:
     # in the map when the camera turns, as a VO's drift does (pos_slow_map_C_m; typical_*).
     slow_error_frame: str = "camera"
     # "map": stationary level per camera axis: (0.44, 0.20, 1.00) x 1.19 so that a flight's RMS
-    # matches "camera"'s (seeds 0-19, true lambda and T_WV: x 0.480 m, y 1.147 m).
+    # matches "camera"'s (docs/design.md 12.1).
     pos_slow_map_C_m: tuple[float, float, float] = (0.52, 0.24, 1.19)  # [m]
     # "map", True: a typical flight. The slow error and the ln(scale) walk are drawn again (their
     # own stream) until the flight's RMS of each, the slow error per axis of W and the walk, is
