@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from ..dataset import Truth
 from ..errors import InputError
+from ..geometry import quat_wxyz_to_xyzw
 from .trajectory import read_trajectory
 
 
@@ -32,8 +33,7 @@ def interpolate_poses(truth: Truth, t_s: np.ndarray) -> tuple[np.ndarray, np.nda
         raise InputError(f"truth: {len(truth)} poses over [{truth.t_s[0]:.3f}, {truth.t_s[-1]:.3f}] s do not "
                          f"cover [{t_s.min():.3f}, {t_s.max():.3f}] s")
     p = np.column_stack([np.interp(t_s, truth.t_s, truth.p_WB[:, k]) for k in range(3)])
-    q_xyzw = np.concatenate([truth.q_WB[:, 1:4], truth.q_WB[:, 0:1]], axis=1)
-    R = Slerp(truth.t_s, Rotation.from_quat(q_xyzw))(t_s).as_matrix()
+    R = Slerp(truth.t_s, Rotation.from_quat(quat_wxyz_to_xyzw(truth.q_WB)))(t_s).as_matrix()
     return p, R
 
 
