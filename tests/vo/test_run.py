@@ -83,3 +83,27 @@ def test_errors_name_the_problem(tmp_path):
     cv2.imwrite(str(tmp_path / "noname" / "a.png"), np.zeros((10, 10), np.uint8))
     with pytest.raises(InputError, match="not timestamps"):
         run_vo_folder(tmp_path / "noname", tmp_path / "out", intrinsics=(1, 1, 5, 5))
+
+
+def test_truncated_and_odd_sized_frames_are_skipped_and_named(tmp_path, frames, caplog):
+    root = _write_asl(tmp_path / "seq", frames[:12], ".jpg")
+    data = root / "mav0/cam0/data"
+    names = sorted(p.name for p in data.iterdir())
+    cut = data / names[5]
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])  # a truncated JPEG
+    cv2.imwrite(str(data / names[8]), cv2.resize(frames[8], (320, 240)))  # another size
+    with caplog.at_level("WARNING"):
+        summary = run_vo_folder(root, tmp_path / "out")
+    assert summary["frames_read"] == 10
+    assert summary["frames_skipped"] == {"truncated": 1, f"320x240 px, not the first frame's {CAM.width}x{CAM.height}": 1}
+    assert "2 of 12 frames skipped" in caplog.text and names[5] in caplog.text and names[8] in caplog.text
+
+
+def test_frame_problem_on_whole_frames_is_none(tmp_path, frames):
+    from uavpose.vo.run import frame_problem
+
+    for ext in (".png", ".jpg"):
+        p = tmp_path / f"f{ext}"
+        cv2.imwrite(str(p), frames[0])
+        assert frame_problem(p, cv2.imread(str(p), cv2.IMREAD_GRAYSCALE), (CAM.width, CAM.height)) is None
+    assert frame_problem(tmp_path / "f.png", None, None) == "cannot be decoded"

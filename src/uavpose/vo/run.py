@@ -8,6 +8,7 @@ folder's cam0 or a folder of images sorted by name and writes ``vo.tum`` and ``v
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -21,6 +22,8 @@ from ..io.atomic import atomic_write_text
 from ..io.output_folder import check_output_path, output_folder
 from .config import VoConfig
 from .tracking import TrackingState, VisualOdometry
+
+log = logging.getLogger(__name__)
 
 STAGES = ("extract", "init", "track", "pose", "keyframe", "ba")
 _IMAGE_EXT = (".png", ".jpg", ".jpeg", ".pgm", ".bmp", ".tif", ".tiff")
@@ -144,12 +147,38 @@ def _times_for(files: list[Path], folder: Path, times) -> np.ndarray:
     raise InputError(f"{folder}: image names are not timestamps and no times file was given")
 
 
-def image_frames(files: list[Path], t_ns: np.ndarray) -> Iterator[tuple[float, np.ndarray]]:
-    """(t_s from the first image, grey frame) of image files with ns times; one decoded at a time."""
+def frame_problem(path: Path, img: np.ndarray | None, size: tuple[int, int] | None) -> str | None:
+    """Why a frame cannot be used, or None: not decodable, cut short (a JPEG without its end
+    marker, a PNG without its IEND chunk: OpenCV decodes the part it has, grey below), or of
+    another size than the first frame's."""
+    if img is None:
+        return "cannot be decoded"
+    suffix = path.suffix.lower()
+    if suffix in (".jpg", ".jpeg", ".png"):
+        with open(path, "rb") as f:
+            f.seek(max(0, path.stat().st_size - 16))
+            tail = f.read()
+        if (suffix == ".png" and b"IEND" not in tail) or (suffix != ".png" and b"\xff\xd9" not in tail):
+            return "truncated"
+    if size is not None and (img.shape[1], img.shape[0]) != size:
+        return f"{img.shape[1]}x{img.shape[0]} px, not the first frame's {size[0]}x{size[1]}"
+    return None
+
+
+def image_frames(files: list[Path], t_ns: np.ndarray, skipped: dict[str, list[str]] | None = None
+                 ) -> Iterator[tuple[float, np.ndarray]]:
+    """(t_s from the first image, grey frame) of image files with ns times; one decoded at a time.
+    A frame that cannot be used (:func:`frame_problem`) is skipped and listed in ``skipped``
+    (problem -> file names)."""
+    size = None
     for t, f in zip(t_ns.tolist(), files):
         img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise InputError(f"{f}: cannot decode image")
+        problem = frame_problem(Path(f), img, size)
+        if problem is not None:
+            if skipped is not None:
+                skipped.setdefault(problem, []).append(Path(f).name)
+            continue
+        size = size or (img.shape[1], img.shape[0])
         yield (t - int(t_ns[0])) * 1e-9, img
 
 
@@ -194,7 +223,13 @@ def run_vo_folder(input_path: str | Path, out_dir: str | Path, camera: CameraMod
     if first is None:
         raise InputError(f"{files[0]}: cannot decode image")
     cam = _resolve_camera(cam0, folder, camera, intrinsics, (first.shape[1], first.shape[0]))
-    stream, summary = run_vo(image_frames(files, t_ns), cam, config)
+    skipped: dict[str, list[str]] = {}
+    stream, summary = run_vo(image_frames(files, t_ns, skipped), cam, config)
+    if skipped:
+        n = sum(len(v) for v in skipped.values())
+        log.warning("%s: %d of %d frames skipped: %s", folder, n, len(files),
+                    "; ".join(f"{len(v)} {k} ({', '.join(v[:3])}{', ...' if len(v) > 3 else ''})" for k, v in skipped.items()))
+        summary["frames_skipped"] = {k: len(v) for k, v in skipped.items()}
     summary["segment_of_tracked"] = {str(s): int((stream.segment == s).sum()) for s in np.unique(stream.segment)}
     summary["input"] = str(folder)
     with output_folder(out_dir, inputs, overwrite) as out:
