@@ -103,6 +103,7 @@ def test_a_demo_stopped_part_way_leaves_the_old_folder_whole(tmp_path, sig):
     out = tmp_path / "demo"
     exe = [sys.executable, "-m", "uavpose.cli", "demo", "--out", str(out)]
     assert subprocess.run(exe, capture_output=True, timeout=600).returncode == 0
+    (out / "from-the-old-run.txt").write_text("the new run, complete, has no such file")  # the demo is deterministic
     before = _snapshot(out)
     proc = subprocess.Popen(exe + ["--overwrite"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -121,6 +122,6 @@ def test_a_demo_stopped_part_way_leaves_the_old_folder_whole(tmp_path, sig):
     if sig != signal.SIGKILL:
         assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert subprocess.run(exe + ["--overwrite"], capture_output=True, timeout=600).returncode == 0
-    assert _snapshot(out) != before
+    assert not (out / "from-the-old-run.txt").exists()  # replaced whole by the complete new run
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert os.path.isfile(out / "report.html")
