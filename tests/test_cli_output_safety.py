@@ -60,6 +60,7 @@ def test_augment_never_writes_over_its_input(rec, capsys):
     assert _snapshot(rec) == before
 
 
+@pytest.mark.slow
 def test_run_and_augment_replace_only_their_own_folders(rec, capsys, tmp_path):
     args = ["run", str(rec), "--out", str(tmp_path / "out"), "--align-window", "0", "2"]
     assert main(args) == 0

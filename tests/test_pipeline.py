@@ -294,6 +294,7 @@ def test_an_isolated_range_echo_is_never_fused_and_counted_gated():
     assert c.used + c.gated == c0.used + c0.gated + 3
 
 
+@pytest.mark.slow
 def test_range_consistency_can_be_turned_off():
     cfg = Config()
     cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, range_consistency_m=0.0))

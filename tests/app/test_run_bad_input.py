@@ -134,6 +134,7 @@ def _with_range(flight: Path, tmp_path: Path, edit) -> Path:
     return rec
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("what, edit", [("all zero", np.zeros_like), ("all NaN", lambda v: np.full_like(v, np.nan))])
 def test_a_vo_never_fused_ends_with_a_warning_that_says_why(flight, tmp_path, capsys, what, edit):
     rec = _with_range(flight, tmp_path, edit)
