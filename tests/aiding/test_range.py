@@ -78,3 +78,16 @@ def test_a_stuck_sensor_is_detected_and_not_used_until_it_changes(aiding):
     aiding.fuse(kf, 0.6, 2.0, c)
     assert aiding.stuck_at == [0.5] and c.unused == 2  # one detection per episode
     assert aiding.fuse(kf, 0.7, 2.004, c) is not None  # it changed: used again
+
+
+def test_an_update_the_filter_refuses_is_counted_dropped_and_changes_nothing():
+    from uavpose.aiding.counts import fuse_or_refuse
+
+    kf, c = _filter(), StreamCounts()
+    x0, P0 = kf.x.as_vector().copy(), kf.P.copy()
+    H = np.zeros((1, 15))
+    H[0, 2] = 1.0
+    assert fuse_or_refuse(kf, (np.array([np.nan]), H, np.eye(1)), "range_height", c) is None
+    assert fuse_or_refuse(kf, (np.array([0.1]), H, -np.eye(1)), "range_height", c) is None  # S not PD
+    assert c.dropped == 2 and np.array_equal(kf.x.as_vector(), x0) and np.array_equal(kf.P, P0)
+    assert fuse_or_refuse(kf, (np.array([0.001]), H, 1e-4 * np.eye(1)), "range_height", c).accepted

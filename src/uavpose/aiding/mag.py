@@ -9,7 +9,7 @@ from ..config import Config
 from ..dataset import Calibration
 from ..filter.eskf import Eskf
 from ..models.mag import mag_heading_model
-from .counts import StreamCounts
+from .counts import StreamCounts, fuse_or_refuse
 
 
 class MagAiding:
@@ -24,6 +24,8 @@ class MagAiding:
             counts.unused += 1
             return
         model = mag_heading_model(kf.x, field_B, self.calib.mag_declination_rad, self.cfg.align.mag_heading_sigma_rad)
-        rec = kf.update(*model, kind="mag_heading")
+        rec = fuse_or_refuse(kf, model, "mag_heading", counts)
+        if rec is None:
+            return
         counts.used += rec.accepted
         counts.gated += not rec.accepted

@@ -13,7 +13,7 @@ from ..dataset import Calibration
 from ..filter.eskf import Eskf
 from ..geometry import quat_to_rot
 from ..models.range_height import range_height_model, tilt_cosine
-from .counts import StreamCounts
+from .counts import StreamCounts, fuse_or_refuse
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +84,10 @@ class RangeAiding:
         accepted = True
         if self.fuse_height:
             model = range_height_model(kf.x, range_m, T_BR, self.ground_z_m, self.cfg.vision.range_sigma_m)
-            accepted = kf.update(*model, kind="range_height").accepted
+            rec = fuse_or_refuse(kf, model, "range_height", counts)
+            if rec is None:
+                return None
+            accepted = rec.accepted
         counts.used += accepted
         counts.gated += not accepted
         if not accepted:  # a gated reading (spurious echo) gives no scale height either

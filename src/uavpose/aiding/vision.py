@@ -16,7 +16,7 @@ from ..errors import InputError
 from ..filter.eskf import Eskf, check_unit_quaternion
 from ..geometry import quat_to_rot
 from ..models.visual_pose import visual_pose_model, vo_to_world
-from .counts import StreamCounts
+from .counts import StreamCounts, fuse_or_refuse
 from .scale import ScaleEstimator, ScalePair
 from .scale_pairs import ScaleFrame, ScalePairs
 from .vo_errors import VoErrorStates
@@ -105,7 +105,9 @@ class VisionAiding:
             return
         if self.fusing_since_s is None:
             self.fusing_since_s = t_s
-        rec = self._update(kf, t_s, p_VC, R_VC)
+        rec = self._update(kf, t_s, p_VC, R_VC, counts)
+        if rec is None:
+            return
         if rec.accepted:
             counts.used += 1
             self.rejected_since_s, self.rejected_r_p = None, []
@@ -173,10 +175,10 @@ class VisionAiding:
                 del self.pairs.frames[0]
         return True
 
-    def _update(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray):
+    def _update(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, counts: StreamCounts):
         if self.anchor_states:
-            rec = kf.update(*self.errors.measurement(kf, p_VC, R_VC, self.first.p_VC), kind="visual_pose")
-            if rec.accepted:
+            rec = fuse_or_refuse(kf, self.errors.measurement(kf, p_VC, R_VC, self.first.p_VC), "visual_pose", counts)
+            if rec is not None and rec.accepted:
                 lam = kf.aug_slice("lambda").start
                 self.scale_value = float(kf.aug_x["lambda"][0])
                 self.scale_sigma = float(np.sqrt(kf.P[lam, lam]))
@@ -184,8 +186,8 @@ class VisionAiding:
             return rec
         v = self.cfg.vision
         p_WC, R_WC = vo_to_world(p_VC, R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
-        return kf.update(*visual_pose_model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad),
-                         kind="visual_pose")
+        return fuse_or_refuse(kf, visual_pose_model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad),
+                              "visual_pose", counts)
 
     def _apply_scale(self, t_s: float) -> None:
         self.scale_value, self.scale_sigma = self.scale.estimate()
