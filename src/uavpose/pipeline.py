@@ -109,6 +109,7 @@ class RunResult:
     vo_alone_frame: tuple[float, np.ndarray] | None  # (lambda, T_WV) for VO alone
     vo_resets: tuple[float, ...]  # times V was anchored again after a long VO rejection (vision.vo_reset_after_s)
     range_stuck_at: tuple[float, ...]  # times a stuck range sensor was detected (vision.range_stuck_s)
+    covariance_repairs: int  # predictions whose covariance had to be repaired (Eskf._healthy)
     config: Config
     ins_alone: dict[str, np.ndarray]
     vo_world: dict[str, np.ndarray] | None
@@ -176,7 +177,7 @@ def run_estimator(
         innovations=tuple(est.kf.innovations), scale=_scale_record(est), anchor=est.anchor,
         fusion_anchor=est.fusion_anchor,
         vo_alone_frame=est.vo_alone_frame(), vo_resets=tuple(est.vo_resets),
-        range_stuck_at=tuple(est.range_stuck_at), config=cfg, ins_alone=ins_alone, vo_world=_vo_world(ds, est),
+        range_stuck_at=tuple(est.range_stuck_at), covariance_repairs=est.kf.covariance_repairs, config=cfg, ins_alone=ins_alone, vo_world=_vo_world(ds, est),
         snapshots=tuple(snapshots))
     return res, est
 

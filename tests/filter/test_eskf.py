@@ -323,3 +323,19 @@ def test_gap_longer_than_max_gap_is_counted() -> None:
     assert kf.imu_gaps == 1 and kf.t_s == 0.060
     kf.predict_batch(np.array([0.065, 0.2, 0.205, 0.3]), np.tile(W0, (4, 1)), np.tile(F0, (4, 1)))
     assert kf.imu_gaps == 3
+
+
+def test_a_covariance_that_is_not_positive_semidefinite_is_repaired_and_counted() -> None:
+    from .filter_helpers import make_filter, random_imu, random_spd, random_state
+
+    rng = np.random.default_rng(31)
+    kf = make_filter(random_state(rng), random_spd(rng), 1.0)
+    t, gyro, acc = random_imu(rng, 20, 1.0)
+    kf.predict_batch(t[:10], gyro[:10], acc[:10])
+    assert kf.covariance_repairs == 0  # a healthy prediction is left as it is
+    w, V = np.linalg.eigh(kf.P)
+    w[0] = -1e-3 * w[-1]  # what rounding or a bad update could leave behind
+    kf.P = (V * w) @ V.T
+    kf.predict_batch(t[10:], gyro[10:], acc[10:])
+    assert kf.covariance_repairs == 1
+    assert np.linalg.eigvalsh(kf.P)[0] >= -1e-12 * np.abs(kf.P).max() and np.allclose(kf.P, kf.P.T)

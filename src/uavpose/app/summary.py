@@ -84,6 +84,9 @@ def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
                    f"t = {', '.join(f'{t:.2f}' for t in res.vo_resets[:5])} s (a map jump)")
     if res.range_stuck_at:
         out.append(f"range: the sensor stuck {len(res.range_stuck_at)} time(s), first at t = {res.range_stuck_at[0]:.2f} s")
+    if res.covariance_repairs:
+        out.append(f"filter: its covariance was repaired after {res.covariance_repairs} prediction(s) (not positive "
+                   "semi-definite): the filter's sigmas may be too small there")
     if c["imu"].dropped:
         out.append(f"imu: {c['imu'].dropped} sample(s) beyond the sensor's range skipped")
     if ds.meta.get("file_corrupt"):

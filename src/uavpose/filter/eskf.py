@@ -105,6 +105,7 @@ class Eskf:
     prev: Increments = field(default_factory=Increments.zero)
     innovations: list[Innovation] = field(default_factory=list)
     imu_gaps: int = 0
+    covariance_repairs: int = 0  # predictions whose covariance was repaired (:meth:`_healthy`)
     aug: list[AugBlock] = field(default_factory=list, init=False)  # states after the 15 core ones (Eskf.add_block)
     aug_x: dict[str, np.ndarray] = field(default_factory=dict, init=False)  # their nominal values (3x3 for "rot")
 
@@ -233,11 +234,26 @@ class Eskf:
             self.P = self._advance_blocks(P, Travel(float(t_s[-1] - self.t_s), dist, dist_h, p_out[-1] - self.x.p_WB))
         else:
             self.P = P_cc
+        self.P = self._healthy(self.P)
         self.x = NominalState.from_vector(xv)
         self.prev = Increments(dth, dv)
         self.imu_gaps += int((dts > self._max_gap_s).sum())
         self.t_s, self.gyro_rad_s, self.acc_m_s2 = float(t_s[-1]), gyro[-1].copy(), acc[-1].copy()
         return {"p": p_out, "q": q_out, "v": v_out, "P_diag": pd_out}
+
+    def _healthy(self, P: np.ndarray) -> np.ndarray:
+        """``P`` after a prediction, repaired when it is not positive semi-definite to rounding
+        (an eigenvalue below ``-1e-9`` of the largest): symmetrized, its eigenvalues floored at
+        zero, and counted in ``covariance_repairs`` (as PX4's EKF2 fixes its covariance up). A
+        clone makes P exactly singular, which is healthy."""
+        w = np.linalg.eigvalsh(P)
+        if np.isfinite(w).all() and w[0] >= -1e-9 * max(w[-1], 0.0):
+            return P
+        if not np.isfinite(P).all():
+            raise FilterError("prediction: the covariance is not finite")
+        w, V = np.linalg.eigh(0.5 * (P + P.T))
+        self.covariance_repairs += 1
+        return (V * np.maximum(w, 0.0)) @ V.T
 
     def predict_to(self, t_s: float, next_t_s: float, next_gyro: np.ndarray, next_acc: np.ndarray) -> None:
         """Propagate to ``t_s`` inside the current IMU interval, the sample interpolated linearly
