@@ -134,7 +134,7 @@ class VisionAiding:
             self._reclone_origin(kf, p_VC, R_VC, shift)
         else:
             a = self.anchor
-            p_WC = a.T_WV(self.scale_value)[:3, :3] @ (self.scale_value * p_VC) + a.T_WV(self.scale_value)[:3, 3]
+            p_WC, _ = vo_to_world(p_VC, R_VC, self.scale_value, a.T_WV(self.scale_value))
             self.anchor = VoAnchor(a.R_WV, p_WC + shift, p_VC, a.segment)
         self.pairs.frames.clear()
         self.rejected_since_s, self.rejected_r_p = None, []
