@@ -248,8 +248,9 @@ def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out
         kf.predict_to(ev.t_s, imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
         try:
             _push(ds, est, ev)
-        except FilterError:
+        except FilterError as e:  # updates are refused in aiding (fuse_or_refuse); this is the rest
             est.counts[ev.kind.stream].dropped += 1
+            log.warning("%s at t = %.3f s dropped, the filter failed on it: %s", ev.kind.stream, ev.t_s, e)
         if not snapshots or ev.t_s - snapshots[-1][0] >= snapshot_period_s:
             snapshots.append((ev.t_s, kf.x.as_vector(), kf.P[:Idx.N, :Idx.N].copy()))
     if k < len(imu):
