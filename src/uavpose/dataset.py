@@ -189,6 +189,13 @@ class CameraModel:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
+def check_range_limits(lo: float, hi: float, where: str) -> None:
+    """Refuse range-sensor limits no reading could pass (``where`` names the file or field)."""
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < hi):
+        raise InputError(f"{where}: min_range {lo!r} m and max_range {hi!r} m must be finite with "
+                         "0 <= min_range < max_range")
+
+
 @dataclass(frozen=True)
 class Calibration:
     """Sensor extrinsics and intrinsics. ``T_BC``: camera in body; ``T_BR``: range sensor in body."""
@@ -203,6 +210,7 @@ class Calibration:
     mag_declination_rad: float = 0.0
 
     def __post_init__(self) -> None:
+        check_range_limits(self.range_min_m, self.range_max_m, "calibration")
         for name in ("T_BC", "T_BR"):
             t = getattr(self, name)
             if t is None:

@@ -119,19 +119,29 @@ def test_a_report_that_fails_is_not_said_to_be_written(tmp_path, capsys, monkeyp
     assert json.loads((tmp_path / "out/summary.json").read_text())["report"] is None
 
 
-def _with_range(flight: Path, tmp_path: Path, edit) -> Path:
-    """The flight's recording with its range0 readings edited by ``edit(values)``."""
+def _edited(flight: Path, tmp_path: Path, rel: str, edit) -> Path:
+    """The flight's recording with the file ``rel`` (under mav0) rewritten by ``edit(text)``."""
     import shutil
 
     rec = tmp_path / "rec"
     shutil.copytree(flight, rec)
     (rec / ".uavpose-output").unlink()
-    csv = rec / "mav0/range0/data.csv"
-    lines = csv.read_text().splitlines()
-    rows = [ln.split(",") for ln in lines[1:]]
-    values = edit(np.array([float(r[1]) for r in rows]))
-    csv.write_text("\n".join([lines[0]] + [f"{r[0]},{float(v)!r}" for r, v in zip(rows, values)]) + "\n")
+    f = rec / "mav0" / rel
+    f.write_text(edit(f.read_text()))
     return rec
+
+
+
+def _with_range(flight: Path, tmp_path: Path, edit) -> Path:
+    """The flight's recording with its range0 readings edited by ``edit(values)``."""
+
+    def rewrite(text: str) -> str:
+        head, *lines = text.splitlines()
+        rows = [ln.split(",") for ln in lines]
+        values = edit(np.array([float(r[1]) for r in rows]))
+        return "\n".join([head] + [f"{r[0]},{float(v)!r}" for r, v in zip(rows, values)]) + "\n"
+
+    return _edited(flight, tmp_path, "range0/data.csv", rewrite)
 
 
 @pytest.mark.slow
@@ -144,3 +154,41 @@ def test_a_vo_never_fused_ends_with_a_warning_that_says_why(flight, tmp_path, ca
     assert "uavpose: warning: range: none of its" in err
     s = json.loads((tmp_path / "out/summary.json").read_text())
     assert any(w.startswith("VO: none") for w in s["warnings"])
+
+
+def _vo_one_row(text: str) -> str:
+    return "\n".join(text.splitlines()[:2]) + "\n"
+
+
+def _vo_later_by_100_s(text: str) -> str:
+    head, *rows = text.splitlines()
+    return "\n".join([head] + [f"{int(r.split(',')[0]) + 100 * 10**9},{r.split(',', 1)[1]}" for r in rows]) + "\n"
+
+
+def _acc_clipped(text: str) -> str:
+    head, *rows = text.splitlines()
+    a = np.array([[float(x) for x in r.split(",")] for r in rows])
+    a[:, 4:7] = np.clip(a[:, 4:7], -10.5, 10.5)
+    return "\n".join([head] + [f"{int(r[0])}," + ",".join(repr(float(x)) for x in r[1:]) for r in a]) + "\n"
+
+
+def test_range_limits_no_reading_passes_are_refused_naming_the_sensor_yaml(flight, tmp_path, capsys):
+    rec = _edited(flight, tmp_path, "range0/sensor.yaml", lambda s: s.replace("min_range: 0.2", "min_range: 7.0"))
+    msg = _one_line_error(["run", str(rec), "--out", str(tmp_path / "out")], capsys)
+    assert "range0/sensor.yaml: min_range 7.0 m and max_range 6.0 m" in msg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel, edit, says", [
+    ("vo0/data.csv", _vo_one_row, ["VO: none of its 1 poses was fused: it has a single pose"]),
+    ("vo0/data.csv", _vo_later_by_100_s, ["VO: none of its 601 poses was fused: its stamps [106.00, 130.00] s lie "
+                                          "outside the IMU's [0.00, 30.00] s"]),
+    ("imu0/data.csv", _acc_clipped, ["imu: the accelerometer's z axis is held at 10.5 m/s^2"]),
+])
+def test_a_vo_too_short_off_the_imu_clock_or_a_clipped_imu_is_named(flight, tmp_path, capsys, rel, edit, says):
+    rec = _edited(flight, tmp_path, rel, edit)
+    assert main(["run", str(rec), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    warnings = json.loads((tmp_path / "out/summary.json").read_text())["warnings"]
+    for s in says:
+        assert f"uavpose: warning: {s}" in err and any(w.startswith(s) for w in warnings), (s, err)

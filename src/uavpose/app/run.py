@@ -37,7 +37,7 @@ import yaml
 
 from ..align import StaticWindow, find_static_window, not_static_because
 from ..config import Config, load_yaml
-from ..dataset import Calibration, Dataset, RangeStream, VoStream
+from ..dataset import Calibration, Dataset, RangeStream, VoStream, check_range_limits
 from ..errors import InputError
 from ..io import read_dataset, read_trajectory
 from ..io.assemble import to_seconds
@@ -263,6 +263,8 @@ def _with_range(ds: Dataset, range_path: str | Path) -> Dataset:
     for key, field in (("min_range", "range_min_m"), ("max_range", "range_max_m")):
         if key in sensor:
             kw[field] = float(sensor[key])
+    check_range_limits(kw.get("range_min_m", ds.calib.range_min_m), kw.get("range_max_m", ds.calib.range_max_m),
+                       f"{range_path}: sensor.yaml")
     ds = dataclasses.replace(ds, range=stream, calib=dataclasses.replace(ds.calib, **kw),
                              meta={**ds.meta, "read_report": {**ds.meta.get("read_report", {}), "range0": rep}})
     if sensor.get("simulated") is True:

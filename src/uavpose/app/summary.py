@@ -9,6 +9,7 @@ from ..config import Config
 from ..dataset import Dataset
 from ..geometry import quat_to_rot, rots_to_rpy
 from ..pipeline import RunResult
+from .stream_checks import clipped_axes, vo_coverage_problem, vo_outside_imu
 
 
 def stream_summary(ds: Dataset, res: RunResult) -> dict:
@@ -67,14 +68,16 @@ def scale_summary(res: RunResult) -> dict:
 
 def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
     """What a user must hear about a run: a source that was given and never fused (and why), a
-    VO map that jumped, a range sensor that stuck, IMU samples skipped, a corrupt file."""
+    VO map that jumped, a range sensor that stuck, IMU samples skipped or clipped, a corrupt file."""
     out, c = [], res.counts
     if ds.vo is not None and len(ds.vo) and c["vo"].used == 0:
         v = c["vo"]
-        why = ("the scale was never accepted (" + f"{res.scale.n_used} of {len(res.scale.pairs)} height-change "
+        why = vo_coverage_problem(ds) or ("the scale was never accepted (" + f"{res.scale.n_used} of {len(res.scale.pairs)} height-change "
                "pairs used: no range sensor, no climb within its reach, or too few pairs)" if not res.scale.accepted
                else f"{v.gated} gated, {v.unused} unused, {v.late} late, {v.dropped} malformed")
         out.append(f"VO: none of its {len(ds.vo)} poses was fused: {why}; the position is the INS's alone")
+    elif ds.vo is not None and (n_out := vo_outside_imu(ds)):
+        out.append(f"VO: {n_out} of its {len(ds.vo)} poses lie outside the IMU's time span and were not fused")
     if ds.range is not None and len(ds.range) and c["range"].used == 0:
         r = c["range"]
         out.append(f"range: none of its {len(ds.range)} readings was fused ({r.unused} not valid: non-finite, out "
@@ -89,6 +92,7 @@ def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
                    "semi-definite): the filter's sigmas may be too small there")
     if c["imu"].dropped:
         out.append(f"imu: {c['imu'].dropped} sample(s) beyond the sensor's range skipped")
+    out += clipped_axes(ds)
     if ds.meta.get("file_corrupt"):
         out.append(f"{ds.meta.get('source', 'input')}: corrupt file, only what parsed was used")
     return out

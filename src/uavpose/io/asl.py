@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ImuConfig
-from ..dataset import Calibration, Dataset
+from ..dataset import Calibration, Dataset, check_range_limits
 from ..errors import InputError
 from ..geometry import pose_inv
 from .asl_write import write_mav0
@@ -137,6 +137,7 @@ def _read_other_streams(mav0: Path, s: NsStreams, T_imu_B: np.ndarray, sim: list
             calib_kw["T_BR"] = T_imu_B @ matrix4(d["T_BS"], f"{src}: T_BS")
         calib_kw["range_min_m"] = number(d, "min_range", src, 0.2)
         calib_kw["range_max_m"] = number(d, "max_range", src, 6.0)
+        check_range_limits(calib_kw["range_min_m"], calib_kw["range_max_m"], src)
         _mark(d, "range", sim)
     if (mav0 / "vo0" / "data.csv").is_file():
         s.vo = _read_vo(mav0 / "vo0" / "data.csv", s.reports)
