@@ -17,6 +17,9 @@ Conventions (documented here once):
   absolute seconds; they are put on the dataset's epoch).
 - **IMU noise.** The recording's own noise densities (``imu0/sensor.yaml``, Kalibr) replace the
   filter's default ``imu`` section unless the ``--config`` file has an ``imu`` section.
+- **IMU rate.** The declared one (config file, sensor.yaml, default) unless the stamps' median
+  interval disagrees by more than 1 %: then the measured one (:mod:`uavpose.app.rates`); a rate the
+  config file sets is kept, with a warning when the stamps disagree by more than 10 %.
 - **Range axis.** From ``calib.T_BR``; without one, from gravity in the static window: +z_R along
   the mean specific force's opposite ``-f/|f|`` (the downward direction in B at alignment), lever
   arm zero.
@@ -45,6 +48,7 @@ from ..io.output_folder import output_folder
 from ..io.trajectory import Trajectory
 from ..io.truth import truth_from_file
 from ..pipeline import replay_scale_phase, run_pipeline
+from .rates import resolve_imu_rate
 from .run_folder import RunFiles, write_run_folder
 from .scoring import recording_scores, truth_in_world
 from .summary import run_summary
@@ -132,20 +136,25 @@ def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, 
     return stream, sensor, reports.get("range0", {})
 
 
-def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config, str]:
-    """The config and where its IMU noise came from (module docstring)."""
+def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config, str, dict]:
+    """The config, where its IMU noise came from (module docstring) and its IMU rate's record
+    (:func:`uavpose.app.rates.resolve_imu_rate`)."""
     cfg = load_yaml(Config, config_path) if config_path is not None else Config()
     raw = (yaml.safe_load(Path(config_path).read_text()) or {}) if config_path is not None else {}
     n = ds.calib.imu_noise
+    sets_rate = isinstance(raw.get("imu"), dict) and "rate_hz" in raw["imu"]
     if "imu" in raw:
-        return cfg, f"config file {config_path}"
-    if n is None:
-        return cfg, "filter defaults (the recording gives no IMU noise)"
-    imu = dataclasses.replace(cfg.imu, accelerometer_noise_density=n.accelerometer_noise_density,
-                              accelerometer_random_walk=n.accelerometer_random_walk,
-                              gyroscope_noise_density=n.gyroscope_noise_density,
-                              gyroscope_random_walk=n.gyroscope_random_walk, rate_hz=n.rate_hz)
-    return dataclasses.replace(cfg, imu=imu), "the recording's IMU calibration"
+        source, rate_by = f"config file {config_path}", (f"config file {config_path}" if sets_rate else "filter default")
+    elif n is None:
+        source, rate_by = "filter defaults (the recording gives no IMU noise)", "filter default"
+    else:
+        cfg = dataclasses.replace(cfg, imu=dataclasses.replace(
+            cfg.imu, accelerometer_noise_density=n.accelerometer_noise_density,
+            accelerometer_random_walk=n.accelerometer_random_walk, gyroscope_noise_density=n.gyroscope_noise_density,
+            gyroscope_random_walk=n.gyroscope_random_walk, rate_hz=n.rate_hz))
+        source = rate_by = "the recording's IMU calibration"
+    cfg, rate = resolve_imu_rate(cfg, ds, sets_rate, rate_by)
+    return cfg, source, rate
 
 
 def static_window(ds: Dataset, cfg: Config, align_window: tuple[float, float] | None) -> StaticWindow:
@@ -205,7 +214,7 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
                     vo_frontend):
     """The summary, and the writer of the run folder (called inside the output folder)."""
     ds, sources, frontend = _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend)
-    cfg, imu_source = resolve_config(config_path, ds)
+    cfg, imu_source, rate = resolve_config(config_path, ds)
     window = static_window(ds, cfg, align_window)
     range_axis = "calibration T_BR"
     if ds.range is not None and ds.calib.T_BR is None:
@@ -214,6 +223,9 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     causal = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
     res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
     summary = run_summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
+    summary["imu_rate"] = {k: v for k, v in rate.items() if k != "warning"}
+    if rate["warning"]:
+        summary = {"warnings": [rate["warning"], *summary.pop("warnings", [])]} | summary
     mask = replayed.pop("mask") if replayed else None
     summary["replay"] = replayed or {"replayed": False}
     if frontend is not None:
