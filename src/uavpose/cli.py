@@ -161,7 +161,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     s = run_recording(args.input, Path(args.out), vo=args.vo, gt=args.gt, range_path=args.range,
                       config_path=args.config, align_window=tuple(args.align_window) if args.align_window else None,
                       vo_format=args.vo_format, calib_path=args.calib, overwrite=args.overwrite,
-                      replay=not args.causal, vo_frontend={"auto": None, "on": True, "off": False}[args.vo_frontend])
+                      replay=not args.causal, vo_frontend={"auto": None, "on": True, "off": False}[args.vo_frontend],
+                      announce=print)
     w = s["alignment"]["window_since_first_imu_s"]
     print(f"aligned on [{w[0]:.2f}, {w[1]:.2f}] s since the first IMU stamp; {s['output']['poses']} poses "
           f"at {s['output']['rate_hz']:.1f} Hz")

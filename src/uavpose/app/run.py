@@ -51,6 +51,7 @@ from ..pipeline import replay_scale_phase, run_pipeline
 from .rates import resolve_imu_rate
 from .run_folder import RunFiles, write_run_folder
 from .scoring import recording_scores, truth_in_world
+from .sensor_report import format_sensor_report, sensor_report, sensor_warnings, unused_warnings
 from .summary import run_summary
 
 
@@ -192,7 +193,8 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
                   gt: str | Path | None = None, range_path: str | Path | None = None,
                   config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
                   vo_format: str = "auto", calib_path: str | Path | None = None,
-                  overwrite: bool = False, replay: bool = True, vo_frontend: bool | None = None) -> dict:
+                  overwrite: bool = False, replay: bool = True, vo_frontend: bool | None = None,
+                  announce=None) -> dict:
     """Run a recording and write its run folder; returns the summary (also ``summary.json``).
 
     The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
@@ -201,20 +203,25 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     with the buffered VO poses (:func:`uavpose.pipeline.replay_scale_phase`); False keeps the causal output.
     ``vo_frontend``: run :mod:`uavpose.vo` on the recording's cam0 frames and fuse its poses;
     None (default) does so when the recording has images and no VO (no ``vo`` file, no vo0).
+    ``announce``: called with the sensor report's text before the filter runs
+    (:mod:`uavpose.app.sensor_report`).
     """
     inputs = (input_path, vo, gt, range_path, config_path, calib_path)
     with output_folder(out_dir, inputs, overwrite) as tmp:
         summary, write = _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format,
-                                         calib_path, replay, vo_frontend)
+                                         calib_path, replay, vo_frontend, announce)
         write(tmp)
     return summary
 
 
 def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format, calib_path, replay,
-                    vo_frontend):
+                    vo_frontend, announce):
     """The summary, and the writer of the run folder (called inside the output folder)."""
     ds, sources, frontend = _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend)
     cfg, imu_source, rate = resolve_config(config_path, ds)
+    sensors = sensor_report(ds, cfg, sources)
+    if announce is not None:
+        announce(format_sensor_report(sensors))
     window = static_window(ds, cfg, align_window)
     range_axis = "calibration T_BR"
     if ds.range is not None and ds.calib.T_BR is None:
@@ -224,8 +231,11 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
     summary = run_summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
     summary["imu_rate"] = {k: v for k, v in rate.items() if k != "warning"}
-    if rate["warning"]:
-        summary = {"warnings": [rate["warning"], *summary.pop("warnings", [])]} | summary
+    summary["sensors"] = sensors
+    warnings = ([rate["warning"]] if rate["warning"] else []) + sensor_warnings(ds) + summary.pop("warnings", [])
+    warnings += unused_warnings(summary["streams"], cfg)
+    if warnings:
+        summary = {"warnings": warnings} | summary
     mask = replayed.pop("mask") if replayed else None
     summary["replay"] = replayed or {"replayed": False}
     if frontend is not None:
