@@ -208,6 +208,7 @@ def test_cli_run_and_augment_small(tmp_path, capsys):
     assert s["streams"]["imu"]["read"] == n and s["scale"]["accepted"] is False
     first = read_trajectory(tmp_path / "out/trajectory.tum")
     assert first.t0_ns == 10**18 + 2_000_000_000  # absolute time of the first output pose (after 1.995 s)
+    assert "uavpose: warning: position unaided" in capsys.readouterr().err
     msg = _cli_error(["run", str(tmp_path / "rec"), "--out", str(tmp_path / "out")], capsys)
     assert "exists already" in msg
     msg = _cli_error(["augment", str(tmp_path / "rec"), "--out", str(tmp_path / "aug"), "--range"], capsys)
