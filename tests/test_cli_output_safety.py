@@ -64,10 +64,12 @@ def test_augment_never_writes_over_its_input(rec, capsys):
 def test_run_and_augment_replace_only_their_own_folders(rec, capsys, tmp_path):
     args = ["run", str(rec), "--out", str(tmp_path / "out"), "--align-window", "0", "2"]
     assert main(args) == 0
+    capsys.readouterr()  # the still recording's warnings (position unaided)
     first = _snapshot(tmp_path / "out")
     assert "exists already" in _refused(args, capsys)
     assert _snapshot(tmp_path / "out") == first
     assert main(args + ["--overwrite"]) == 0
+    capsys.readouterr()
     other = tmp_path / "notes"
     other.mkdir()
     (other / "a.txt").write_text("mine")
