@@ -132,6 +132,10 @@ def cmd_vo(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
+    if args.attitude_only:
+        return _eval_attitude(args)
+    if args.remove_yaw_offset:
+        raise UavposeError("--remove-yaw-offset goes with --attitude-only")
     from .eval.compare import compare, format_comparison
     from .io.atomic import atomic_write_text
     from .app.run import read_camera_extrinsic
@@ -148,6 +152,39 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_attitude(args: argparse.Namespace) -> int:
+    import json
+
+    from .eval.attitude import compare_attitude, format_attitude
+    from .io.atomic import atomic_write_text
+
+    if args.camera is not None:
+        raise UavposeError("--camera does not go with --attitude-only")
+    result = compare_attitude(args.est, args.gt, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
+                              remove_yaw_offset=args.remove_yaw_offset)
+    print(format_attitude(result))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(result, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def cmd_export_reference(args: argparse.Namespace) -> int:
+    from .app.export_reference import export_reference
+
+    s = export_reference(args.log, Path(args.out), overwrite=args.overwrite)
+    for name, f in s["files"].items():
+        print(f"{name}: {f['poses']} poses at {f['rate_hz']:.1f} Hz from {f['topics']}")
+    for why in s["not_written"]:
+        print(f"not written: {why}")
+    y = s["yaw_reference"]
+    wmm = f"; WMM at the first GPS fix: {y['wmm_declination_deg']:+.2f} deg" if y.get("wmm_declination_deg") is not None else ""
+    decl = y["px4_EKF2_MAG_DECL_deg"]
+    print(f"PX4's yaw: true north (EKF2_MAG_DECL {'n/a' if decl is None else f'{decl:+.2f} deg'}{wmm})")
+    print(f"wrote {args.out}/{', '.join(s['files'])}, reference.json")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from .eval.report import write_report
 
@@ -161,7 +198,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     s = run_recording(args.input, Path(args.out), vo=args.vo, gt=args.gt, range_path=args.range,
                       config_path=args.config, align_window=tuple(args.align_window) if args.align_window else None,
                       vo_format=args.vo_format, calib_path=args.calib, overwrite=args.overwrite,
-                      replay=not args.causal, vo_frontend={"auto": None, "on": True, "off": False}[args.vo_frontend])
+                      replay=not args.causal, vo_frontend={"auto": None, "on": True, "off": False}[args.vo_frontend],
+                      declination_deg=args.declination)
     w = s["alignment"]["window_since_first_imu_s"]
     print(f"aligned on [{w[0]:.2f}, {w[1]:.2f}] s since the first IMU stamp; {s['output']['poses']} poses "
           f"at {s['output']['rate_hz']:.1f} Hz")
@@ -176,6 +214,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if s.get("vo_frontend"):
         f = s["vo_frontend"]
         print(f"VO front end: {f['frames_read']} frames, {f['tracked']} tracked, {f['segments']} segments")
+    y = s["yaw_reference"]
+    print(f"yaw: {y['north']} north" + (f" (declination {y['declination_deg']:+.2f} deg from {y['source']})"
+                                        if y["north"] == "true" else f" ({y['source']})"))
+    if y.get("hint"):
+        print(f"uavpose: note: {y['hint']}", file=sys.stderr)
     if s["simulated_streams"]:
         print(f"SIMULATED streams: {', '.join(s['simulated_streams'])}")
     for w in s.get("warnings", []):
@@ -257,6 +300,8 @@ def _add_run(sub) -> None:
     r.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     r.add_argument("--causal", action="store_true",
                    help="keep the causal output of the scale phase (no replay with the buffered VO poses)")
+    r.add_argument("--declination", type=float, metavar="DEG", help="magnetic declination, east of true north "
+                   "positive: the yaw is then true (default: from a ULog's GPS fix and date by the WMM, else magnetic)")
     r.add_argument("--vo-frontend", default="auto", choices=("auto", "on", "off"),
                    help="run uavpose's VO on cam0 and fuse it (auto: when the recording has images and no VO)")
     r.set_defaults(func=cmd_run)
@@ -285,7 +330,19 @@ def _add_eval(sub) -> None:
     e.add_argument("--json", help="also write the result as JSON")
     e.add_argument("--camera", metavar="CALIB", help="the estimates are camera poses (a VO's output): the ground truth "
                    "is moved to the camera by T_BC from CALIB (Kalibr camchain yaml, or an ASL folder with cam0/sensor.yaml)")
+    e.add_argument("--attitude-only", action="store_true", help="compare attitude alone (roll, pitch, yaw, rotation "
+                   "angle), no alignment: for a flight controller's attitude or a reference that stays still")
+    e.add_argument("--remove-yaw-offset", action="store_true", help="with --attitude-only: remove and report a "
+                   "constant yaw offset (the circular mean of the yaw differences)")
     e.set_defaults(func=cmd_eval)
+
+
+def _add_export_reference(sub) -> None:
+    x = sub.add_parser("export-reference", help="write PX4's own estimate and GPS of a ULog as TUM in uavpose's frames")
+    x.add_argument("log", help="PX4 .ulg")
+    x.add_argument("--out", required=True, help="output folder (attitude.tum, pose.tum, gps.tum, reference.json)")
+    x.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
+    x.set_defaults(func=cmd_export_reference)
 
 
 def _add_report(sub) -> None:
@@ -298,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
     p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
     sub = p.add_subparsers(dest="command", required=True)
-    for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_report):
+    for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_export_reference, _add_report):
         add(sub)
     return p
 

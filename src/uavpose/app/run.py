@@ -45,6 +45,7 @@ from ..io.output_folder import output_folder
 from ..io.trajectory import Trajectory
 from ..io.truth import truth_from_file
 from ..pipeline import replay_scale_phase, run_pipeline
+from .declination import resolve_declination, with_declination, yaw_reference
 from .run_folder import RunFiles, write_run_folder
 from .scoring import recording_scores, truth_in_world
 from .summary import run_summary
@@ -183,7 +184,8 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
                   gt: str | Path | None = None, range_path: str | Path | None = None,
                   config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
                   vo_format: str = "auto", calib_path: str | Path | None = None,
-                  overwrite: bool = False, replay: bool = True, vo_frontend: bool | None = None) -> dict:
+                  overwrite: bool = False, replay: bool = True, vo_frontend: bool | None = None,
+                  declination_deg: float | None = None) -> dict:
     """Run a recording and write its run folder; returns the summary (also ``summary.json``).
 
     The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
@@ -192,19 +194,22 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     with the buffered VO poses (:func:`uavpose.pipeline.replay_scale_phase`); False keeps the causal output.
     ``vo_frontend``: run :mod:`uavpose.vo` on the recording's cam0 frames and fuse its poses;
     None (default) does so when the recording has images and no VO (no ``vo`` file, no vo0).
+    ``declination_deg``: the magnetic declination to apply; None finds one (:mod:`uavpose.app.declination`).
     """
     inputs = (input_path, vo, gt, range_path, config_path, calib_path)
     with output_folder(out_dir, inputs, overwrite) as tmp:
         summary, write = _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format,
-                                         calib_path, replay, vo_frontend)
+                                         calib_path, replay, vo_frontend, declination_deg)
         write(tmp)
     return summary
 
 
 def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format, calib_path, replay,
-                    vo_frontend):
+                    vo_frontend, declination_deg=None):
     """The summary, and the writer of the run folder (called inside the output folder)."""
     ds, sources, frontend = _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend)
+    decl = resolve_declination(ds, input_path, declination_deg)
+    ds = with_declination(ds, decl)
     cfg, imu_source = resolve_config(config_path, ds)
     window = static_window(ds, cfg, align_window)
     range_axis = "calibration T_BR"
@@ -216,6 +221,7 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     summary = run_summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
     mask = replayed.pop("mask") if replayed else None
     summary["replay"] = replayed or {"replayed": False}
+    summary["yaw_reference"] = yaw_reference(decl, res.alignment.used_magnetometer)
     if frontend is not None:
         summary["vo_frontend"] = frontend
     truth_W, metrics = None, None
