@@ -1,4 +1,4 @@
-"""The magnetic declination a run applies, and what its yaw is then referred to (docs/design.md 9.5).
+"""The magnetic declination a run applies, and what its yaw is then referred to (docs/design.md 9.2).
 
 W's y axis is the north the magnetometer heading is held to (docs/design.md 2): true north once a
 declination ``D`` (east of true north positive) is in ``calib.mag_declination_rad``, the one place

@@ -1,4 +1,4 @@
-"""``uavpose export-reference LOG --out DIR``: PX4's own estimate and GPS as TUM files (docs/design.md 9.4).
+"""``uavpose export-reference LOG --out DIR``: PX4's own estimate and GPS as TUM files (docs/design.md 9.1).
 
 Writes, into an output folder built atomically (:mod:`uavpose.io.output_folder`):
 

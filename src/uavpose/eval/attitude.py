@@ -1,6 +1,6 @@
 """Attitude-only comparison of estimates with a reference (``uavpose eval --attitude-only``).
 
-For a reference that holds attitude alone (a flight controller's, docs/design.md 9.4) or that
+For a reference that holds attitude alone (a flight controller's, docs/design.md 9.1) or that
 stays still, where a position alignment has nothing to fit. Each estimate is associated with the
 reference by time (``association.py``) and nothing is aligned; per matched pair, in W (ENU) and B
 (FLU) as the trajectories are:

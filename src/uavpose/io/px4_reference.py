@@ -1,4 +1,4 @@
-"""PX4's own estimate and its GPS from a ULog, in the project's frames (docs/design.md 9.4).
+"""PX4's own estimate and its GPS from a ULog, in the project's frames (docs/design.md 9.1).
 
 Topics (PX4 message definitions; stamps ``timestamp_sample`` when the topic has it, else
 ``timestamp``, us since boot, as :mod:`uavpose.io.ulog`, so they share the run's clock):

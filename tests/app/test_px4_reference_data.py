@@ -1,0 +1,48 @@
+"""Issue 16's comparison with the flight controller on the real PX4 logs of ../shared/data/px4_ulog:
+``uavpose run`` (declination applied: the WMM at the GPS fix, or PX4's EKF2_MAG_DECL where the log
+has no GPS), ``export-reference`` and ``eval --attitude-only`` against PX4's vehicle_attitude."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from uavpose.cli import main
+
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "px4_ulog"
+LOGS = ("ecl_log008", "pyulog_sample_log_small")
+pytestmark = [pytest.mark.data, pytest.mark.slow,
+              pytest.mark.skipif(not DATA.is_dir(), reason=f"real data absent: {DATA}")]
+
+
+@pytest.fixture(scope="module", params=LOGS)
+def compared(request, tmp_path_factory) -> tuple[dict, dict]:
+    """(the eval row against PX4's attitude, the run's yaw_reference) of one log."""
+    log = DATA / f"{request.param}.ulg"
+    tmp = tmp_path_factory.mktemp(request.param)
+    assert main(["export-reference", str(log), "--out", str(tmp / "ref")]) == 0
+    ref = json.loads((tmp / "ref" / "reference.json").read_text())
+    run = ["run", str(log), "--out", str(tmp / "run")]
+    if "first_gps_fix" not in ref["yaw_reference"]:  # no GPS: PX4's own declination
+        run += ["--declination", str(ref["yaw_reference"]["px4_EKF2_MAG_DECL_deg"])]
+    assert main(run) == 0
+    assert main(["eval", "--attitude-only", str(tmp / "run" / "trajectory.tum"), "--gt", str(tmp / "ref" / "attitude.tum"),
+                 "--json", str(tmp / "att.json")]) == 0
+    row = json.loads((tmp / "att.json").read_text())["rows"][0]
+    return row, json.loads((tmp / "run" / "summary.json").read_text())["yaw_reference"]
+
+
+def test_roll_and_pitch_within_half_a_degree(compared):
+    row, yaw_ref = compared
+    assert yaw_ref["north"] == "true" and row["n_matched"] > 500
+    assert row["roll_deg"]["rmse"] <= 0.5 and row["pitch_deg"]["rmse"] <= 0.5
+
+
+@pytest.mark.xfail(strict=True, reason="measured 6.9 deg (ecl_log008: the yaw drifts after alignment, no heading "
+                   "update by default) and 15.7 deg (pyulog sample: its magnetometer reads a 45 uT horizontal field "
+                   "where the WMM has 14 uT; PX4's own yaw moves 4 deg while the vehicle is still)")
+def test_yaw_within_two_degrees_with_declination(compared):
+    row, _ = compared
+    assert row["yaw_deg"]["rmse"] <= 2.0
