@@ -331,7 +331,7 @@ def _add_eval(sub) -> None:
     e.add_argument("--camera", metavar="CALIB", help="the estimates are camera poses (a VO's output): the ground truth "
                    "is moved to the camera by T_BC from CALIB (Kalibr camchain yaml, or an ASL folder with cam0/sensor.yaml)")
     e.add_argument("--attitude-only", action="store_true", help="compare attitude alone (roll, pitch, yaw, rotation "
-                   "angle), no alignment: for a flight controller's attitude or a reference that stays still")
+                   "angle), no alignment (--align does not apply): for a flight controller's attitude or a reference that stays still")
     e.add_argument("--remove-yaw-offset", action="store_true", help="with --attitude-only: remove and report a "
                    "constant yaw offset (the circular mean of the yaw differences)")
     e.set_defaults(func=cmd_eval)
