@@ -26,6 +26,7 @@ from .models.zupt import fixed_position_model, zero_velocity_model
 class StaticWindow:
     t_start_s: float
     t_end_s: float
+    in_motion: bool = False  # no static window: a low-dynamics stretch (uavpose.align_motion)
 
 
 @dataclass(frozen=True)

@@ -76,11 +76,19 @@ class AlignConfig:
     initial_ba_sigma_m_s2: float = 0.015  # prior on the accelerometer bias [m/s^2]
     initial_bg_sigma_rad_s: float = math.radians(0.1)  # prior on the gyro bias [rad/s]
     use_magnetometer: bool = True
+    # Without a static window: align on the lowest-dynamics stretch of motion_window_s within the
+    # first motion_search_s of data (docs/design.md 5.4), or refuse when in_motion is false.
+    in_motion: bool = True
+    motion_window_s: float = 1.0  # window of the in-motion alignment [s]
+    motion_search_s: float = 20.0  # how far into the data the in-motion window is looked for [s]
+    motion_velocity_sigma_m_s: float = 1.0  # prior on the velocity at an in-motion alignment [m/s]
+    motion_tilt_sigma_rad: float = math.radians(3.0)  # prior on roll and pitch at an in-motion alignment [rad]
 
     def __post_init__(self) -> None:
         _check(self, "align", positive=("window_s", "min_static_s", "acc_std_factor", "gyro_mean_factor",
                                         "acc_norm_tol_m_s2", "mag_heading_sigma_rad", "initial_ba_sigma_m_s2",
-                                        "initial_bg_sigma_rad_s"),
+                                        "initial_bg_sigma_rad_s", "motion_window_s", "motion_search_s",
+                                        "motion_velocity_sigma_m_s", "motion_tilt_sigma_rad"),
                non_negative=("gyro_mean_floor_rad_s", "acc_std_floor_m_s2"))
         if self.min_static_s < self.window_s:
             raise ConfigError(f"align.min_static_s: {self.min_static_s} s is shorter than align.window_s "

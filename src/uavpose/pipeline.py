@@ -20,7 +20,8 @@ import numpy as np
 
 from .aiding.scale import ScalePair
 from .aiding.vo_frame import VoAnchor
-from .align import AlignmentResult, StaticWindow, find_static_window, fine_alignment
+from .align import AlignmentResult, StaticWindow
+from .align_motion import align, as_window, find_alignment_window
 from .config import Config
 from .dataset import Dataset, ImuStream
 from .errors import FilterError, InputError
@@ -116,24 +117,27 @@ class RunResult:
     snapshots: tuple[tuple[float, np.ndarray, np.ndarray], ...]  # (t, nominal x (16), P (15x15)) ~1 Hz, for NEES
 
 
-def _ground_height(ds: Dataset, align: AlignmentResult, cfg: Config) -> float:
-    """Ground z below the origin from the range readings in the static window (0 if none)."""
+def _ground_height(ds: Dataset, alignment: AlignmentResult, cfg: Config) -> float:
+    """Ground z below the origin from the range readings in the static window (in motion: its
+    last quarter, below the filter's height there); 0 if none."""
     if ds.range is None or ds.calib.T_BR is None:
         return 0.0
-    w = align.window
-    sel = (ds.range.t_s >= w.t_start_s) & (ds.range.t_s <= w.t_end_s) & np.isfinite(ds.range.range_m)
+    w = alignment.window
+    t0 = w.t_end_s - 0.25 * (w.t_end_s - w.t_start_s) if w.in_motion else w.t_start_s
+    sel = (ds.range.t_s >= t0) & (ds.range.t_s <= w.t_end_s) & np.isfinite(ds.range.range_m)
     if not sel.any():
         return 0.0
-    R_WB = quat_to_rot(align.filter.x.q_WB)
+    x = alignment.filter.x
+    R_WB = quat_to_rot(x.q_WB)
     T_BR = ds.calib.T_BR
     h = np.median(ds.range.range_m[sel]) * tilt_cosine(R_WB, T_BR)
-    return float((R_WB @ T_BR[:3, 3])[2] - h)
+    return float((x.p_WB[2] if w.in_motion else 0.0) + (R_WB @ T_BR[:3, 3])[2] - h)
 
 
 def run_pipeline(
     ds: Dataset,
     cfg: Config | None = None,
-    align_window: tuple[float, float] | None = None,
+    align_window: tuple[float, float] | StaticWindow | None = None,
     fixed_vo_frame: tuple[float, np.ndarray] | None = None,
 ) -> RunResult:
     """Align, collect scale pairs, fuse; one output state per IMU sample after alignment.
@@ -146,15 +150,14 @@ def run_pipeline(
 def run_estimator(
     ds: Dataset,
     cfg: Config | None = None,
-    align_window: tuple[float, float] | None = None,
+    align_window: tuple[float, float] | StaticWindow | None = None,
     fixed_vo_frame: tuple[float, np.ndarray] | None = None,
 ) -> tuple[RunResult, Estimator]:
     """:func:`run_pipeline`, and the estimator as the data left it (to push more samples into)."""
     cfg = cfg or Config()
     ds, n_corrupt = _within_sensor_range(ds, cfg)
-    window = StaticWindow(*align_window) if align_window else find_static_window(ds.imu, cfg)
-    incl = ds.calib.mag_inclination_rad
-    alignment = fine_alignment(ds.imu, ds.mag, window, cfg, incl, ds.calib.mag_declination_rad)
+    window = as_window(align_window) if align_window else find_alignment_window(ds.imu, cfg)
+    alignment = align(ds.imu, ds.mag, window, cfg, ds.calib.mag_inclination_rad, ds.calib.mag_declination_rad)
     est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
                     use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
                     fixed_vo_frame=fixed_vo_frame)
@@ -359,7 +362,7 @@ def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunRes
         return res, None
     lam = scale_in_use(res)[0]
     lam_acc = float(lam[int(np.argmax(np.isfinite(lam)))])
-    first = run_pipeline(ds, cfg, align_window=(res.alignment.window.t_start_s, res.alignment.window.t_end_s),
+    first = run_pipeline(ds, cfg, align_window=res.alignment.window,
                          fixed_vo_frame=(lam_acc, res.fusion_anchor.T_WV(lam_acc)))
     sel = res.t_s < since
     if len(first.t_s) != len(res.t_s) or not sel.any():

@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..align import StaticWindow, find_static_window, not_static_because
+from ..align import StaticWindow, not_static_because
+from ..align_motion import find_alignment_window
 from ..config import Config, load_yaml
 from ..dataset import Calibration, Dataset, RangeStream, VoStream, check_range_limits
 from ..errors import InputError
@@ -162,7 +163,7 @@ def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config,
 def static_window(ds: Dataset, cfg: Config, align_window: tuple[float, float] | None) -> StaticWindow:
     """``--align-window`` (seconds since the first IMU stamp) on the dataset clock, or detected."""
     if align_window is None:
-        return find_static_window(ds.imu, cfg)
+        return find_alignment_window(ds.imu, cfg)
     t0, t1 = (float(v) for v in align_window)
     t_imu = ds.imu.t_s
     span = float(t_imu[-1] - t_imu[0])
@@ -231,7 +232,7 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     if ds.range is not None and ds.calib.T_BR is None:
         ds = dataclasses.replace(ds, calib=dataclasses.replace(ds.calib, T_BR=range_axis_from_gravity(ds, window)))
         range_axis = "gravity in the static window (+z_R = -f/|f|, lever arm zero)"
-    causal = run_pipeline(ds, cfg, align_window=(window.t_start_s, window.t_end_s))
+    causal = run_pipeline(ds, cfg, align_window=window)
     res, replayed = (replay_scale_phase(ds, cfg, causal) if replay else (causal, None))
     summary = run_summary(ds, res, cfg, sources, imu_source, range_axis, align_window)
     summary["imu_rate"] = {k: v for k, v in rate.items() if k != "warning"}
