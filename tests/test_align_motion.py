@@ -4,12 +4,13 @@ field rotated by the gyro into the body at the window's start; flagged in motion
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from uavpose.align import StaticWindow, find_static_window
-from uavpose.align_motion import body_rotations, find_alignment_window, low_dynamics_window, moving_alignment
+from uavpose.align_motion import align, body_rotations, find_alignment_window, low_dynamics_window, moving_alignment
 from uavpose.config import Config
 from uavpose.dataset import ImuStream
 from uavpose.errors import InputError
@@ -61,6 +62,8 @@ def test_no_stretch_near_gravity_is_refused_by_name():
     imu = ImuStream(t, np.zeros((2000, 3)), np.tile([0.0, 0.0, 4.0], (2000, 1)))
     with pytest.raises(InputError, match="no stretch of 1.0 s .* averages gravity"):
         low_dynamics_window(imu, Config())
+    with pytest.raises(InputError, match="no static window .*units not m/s"):  # the static refusal, with its hint
+        find_alignment_window(imu, Config())
 
 
 def test_the_gyro_looking_like_deg_per_s_is_still_refused_with_its_hint():
@@ -94,3 +97,63 @@ def test_a_static_window_given_as_a_tuple_stays_static():
     ds = simulate("short-flight", 0)
     res = run_pipeline(ds, Config(), align_window=(0.5, 5.5))
     assert res.alignment.window == StaticWindow(0.5, 5.5)
+
+
+def _vibrating_then_moving(gyro_bias=(0.02, -0.03, 0.07), seconds=12.0, still_s=6.0) -> ImuStream:
+    """Motors running on the ground for ``still_s`` (vibration at 73, 117 and 151 Hz, a large gyro
+    turn-on bias), then a turn with an acceleration."""
+    rate = 200.0
+    t = np.arange(int(seconds * rate)) / rate
+    rng = np.random.default_rng(7)
+    vib = sum(0.3 * np.sin(2 * np.pi * f * t[:, None] + rng.uniform(0, 2 * np.pi, 3)) for f in (73.0, 117.0, 151.0))
+    acc = np.array([0.0, 0.0, 9.81]) + vib + 0.01 * rng.standard_normal((len(t), 3))
+    gyro = np.array(gyro_bias) + 0.01 * vib + 1e-3 * rng.standard_normal((len(t), 3))
+    moving = t >= still_s
+    acc[moving, 0] += 1.5 * np.sin(2 * np.pi * 0.5 * (t[moving] - still_s))
+    gyro[moving, 2] += 0.5 * np.sin(2 * np.pi * 0.3 * (t[moving] - still_s))
+    return ImuStream(t, gyro, acc)
+
+
+def test_still_under_vibration_is_found_with_the_gyro_bias():
+    imu = _vibrating_then_moving()
+    with pytest.raises(InputError, match="no static window"):
+        find_static_window(imu, Config())
+    w = find_alignment_window(imu, Config())
+    assert w.vibrating and not w.in_motion and w.t_start_s == 0.0 and 5.0 <= w.t_end_s <= 6.5
+    from uavpose.align import fine_alignment
+
+    a = fine_alignment(imu, None, w, Config())
+    assert np.allclose(a.filter.x.b_g, [0.02, -0.03, 0.07], atol=2e-3)
+
+
+def test_a_gyro_bias_beyond_a_turn_on_bias_is_not_still_under_vibration():
+    imu = _vibrating_then_moving(gyro_bias=(0.2, -0.3, 0.1))  # 21 deg/s: wrong units or turning
+    with pytest.raises(InputError, match="no static window"):
+        find_alignment_window(imu, _cfg(in_motion=False))
+
+
+V101 = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "euroc_V1_01"
+
+
+@pytest.mark.data
+@pytest.mark.skipif(not V101.is_dir(), reason=f"real data folder {V101} absent")
+def test_euroc_v101_with_its_motors_running_is_still_under_vibration():
+    """V1_01 with the defaults: the datasheet detector finds no static window (the motors run on
+    the ground until the take-off at ~5.2 s); averaged over 0.1 s the IMU is still, and the fine
+    alignment on it gives the tilt and the gyro bias of vicon2gt."""
+    from uavpose.app.run import resolve_config
+    from uavpose.io import read_dataset
+    from uavpose.io.truth import truth_from_file
+
+    ds = read_dataset(V101)
+    cfg = resolve_config(None, ds)[0]
+    with pytest.raises(InputError, match="no static window"):
+        find_static_window(ds.imu, cfg)
+    w = find_alignment_window(ds.imu, cfg)
+    assert w.vibrating and w.t_start_s == ds.imu.t_s[0] and w.t_end_s <= ds.imu.t_s[0] + 5.2
+    a = align(ds.imu, ds.mag, w, cfg)
+    truth = truth_from_file(V101 / "groundtruth_alternatives/openvins_vicon2gt_V1_01_easy.csv", ds.t0_ns)
+    k = np.searchsorted(truth.t_s, w.t_end_s)
+    up_est, up_true = quat_to_rot(a.filter.x.q_WB).T[:, 2], quat_to_rot(truth.q_WB[k]).T[:, 2]
+    assert np.degrees(np.arccos(min(1.0, up_est @ up_true))) < 2.0  # measured 0.87 deg
+    assert np.abs(a.filter.x.b_g - truth.b_g[k]).max() < 3e-3  # measured 1.3e-3 rad/s

@@ -27,6 +27,7 @@ class StaticWindow:
     t_start_s: float
     t_end_s: float
     in_motion: bool = False  # no static window: a low-dynamics stretch (uavpose.align_motion)
+    vibrating: bool = False  # still once vibration is averaged out (uavpose.align_motion)
 
 
 @dataclass(frozen=True)
@@ -77,38 +78,39 @@ def not_static_because(imu: ImuStream, window: StaticWindow, cfg: Config) -> str
     return None
 
 
+def first_static_run(t: np.ndarray, window_s: float, min_static_s: float, is_static) -> StaticWindow | None:
+    """The first run of sliding windows (step a quarter window) for which ``is_static(i0, i1)``
+    holds on the samples ``[i0, i1)``, lasting ``min_static_s``; None if there is none."""
+    run_start = run_end = None
+    for s in np.arange(t[0], t[-1] - window_s + 1e-9, window_s / 4.0):
+        i0, i1 = np.searchsorted(t, [s, s + window_s])
+        if i1 - i0 >= 3 and is_static(i0, i1):
+            run_start = s if run_start is None else run_start
+            run_end = s + window_s
+        elif run_start is not None:
+            if run_end - run_start >= min_static_s:
+                return StaticWindow(float(run_start), float(run_end))
+            run_start = None
+    if run_start is not None and run_end - run_start >= min_static_s:
+        return StaticWindow(float(run_start), float(run_end))
+    return None
+
+
 def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
     """First run of static sliding windows (step a quarter window) lasting ``min_static_s``."""
     a: AlignConfig = cfg.align
     acc_thr, gyro_thr = static_thresholds(cfg)
-    t = imu.t_s
     acc_norm = np.linalg.norm(imu.acc_m_s2, axis=1)
     gyro_norm = np.linalg.norm(imu.gyro_rad_s, axis=1)
-    step = a.window_s / 4.0
-    starts = np.arange(t[0], t[-1] - a.window_s + 1e-9, step)
-    run_start = None
-    run_end = None
-    for s in starts:
-        i0, i1 = np.searchsorted(t, [s, s + a.window_s])
-        if i1 - i0 < 3:
-            static = False
-        else:
-            an = acc_norm[i0:i1]
-            static = (
-                an.std() < acc_thr
-                and gyro_norm[i0:i1].mean() < gyro_thr
-                and abs(an.mean() - cfg.filter.gravity_m_s2) < a.acc_norm_tol_m_s2
-            )
-        if static:
-            if run_start is None:
-                run_start = s
-            run_end = s + a.window_s
-        elif run_start is not None:
-            if run_end - run_start >= a.min_static_s:
-                return StaticWindow(float(run_start), float(run_end))
-            run_start = None
-    if run_start is not None and run_end - run_start >= a.min_static_s:
-        return StaticWindow(float(run_start), float(run_end))
+
+    def static(i0: int, i1: int) -> bool:
+        an = acc_norm[i0:i1]
+        return bool(an.std() < acc_thr and gyro_norm[i0:i1].mean() < gyro_thr
+                    and abs(an.mean() - cfg.filter.gravity_m_s2) < a.acc_norm_tol_m_s2)
+
+    window = first_static_run(imu.t_s, a.window_s, a.min_static_s, static)
+    if window is not None:
+        return window
     raise InputError(
         f"imu: no static window of {a.min_static_s} s found (thresholds: acc-norm std {acc_thr:.3g} m/s^2, "
         f"gyro-norm mean {gyro_thr:.3g} rad/s){_units_hint(acc_norm, gyro_norm, gyro_thr, cfg)}; give one with "

@@ -13,9 +13,12 @@ priors on tilt, velocity and gyro bias and is propagated through the window with
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from .align import AlignmentResult, StaticWindow, coarse_alignment, find_static_window, fine_alignment
+from .align import (AlignmentResult, StaticWindow, coarse_alignment, find_static_window, fine_alignment,
+                    first_static_run, static_thresholds)
 from .config import Config
 from .dataset import ImuStream, MagStream
 from .errors import InputError
@@ -45,14 +48,55 @@ def low_dynamics_window(imu: ImuStream, cfg: Config) -> StaticWindow:
     return StaticWindow(float(best), float(best + a.motion_window_s), in_motion=True)
 
 
+def vibrating_static_window(imu: ImuStream, cfg: Config) -> StaticWindow | None:
+    """The first static run once vibration is averaged out: the static detector's tests on the
+    means over ``align.vibration_block_s``, with the gyro's steadiness (mean deviation of its block
+    means) for its mean, and the mean rate below ``align.max_gyro_bias_rad_s`` (a turn-on bias)."""
+    a, g = cfg.align, cfg.filter.gravity_m_s2
+    acc_thr, gyro_thr = static_thresholds(cfg)
+    b = max(1, int(round(a.vibration_block_s * cfg.imu.rate_hz)))
+
+    def static(i0: int, i1: int) -> bool:
+        n = (i1 - i0) // b * b
+        if n < 3 * b:
+            return False
+        acc = imu.acc_m_s2[i0:i0 + n].reshape(-1, b, 3).mean(axis=1)
+        gyro = imu.gyro_rad_s[i0:i0 + n].reshape(-1, b, 3).mean(axis=1)
+        an = np.linalg.norm(acc, axis=1)
+        bias = gyro.mean(axis=0)
+        return bool(an.std() < acc_thr and abs(an.mean() - g) < a.acc_norm_tol_m_s2
+                    and np.linalg.norm(gyro - bias, axis=1).mean() < gyro_thr and np.linalg.norm(bias) < a.max_gyro_bias_rad_s)
+
+    w = first_static_run(imu.t_s, a.window_s, a.min_static_s, static)
+    return None if w is None else dataclasses.replace(w, vibrating=True)
+
+
+def still_but_turning(imu: ImuStream, cfg: Config) -> bool:
+    """Whether the accelerometer alone shows a static window: then what the gyro shows is a turn-on
+    bias or the wrong units (the static detector's refusal and its hint stand), not motion."""
+    no_gyro_test = dataclasses.replace(cfg, align=dataclasses.replace(cfg.align, gyro_mean_floor_rad_s=np.inf))
+    try:
+        find_static_window(imu, no_gyro_test)
+    except InputError:
+        return False
+    return True
+
+
 def find_alignment_window(imu: ImuStream, cfg: Config) -> StaticWindow:
-    """The static window, or (module docstring) the in-motion one."""
+    """The static window, or (module docstring) the in-motion one. The static detector's refusal
+    stands when ``align.in_motion`` is false, when the accelerometer alone is still
+    (:func:`still_but_turning`) and when no stretch averages gravity (wrong units?)."""
     try:
         return find_static_window(imu, cfg)
-    except InputError as e:
-        if not cfg.align.in_motion or "units" in str(e):
+    except InputError as static_refusal:
+        if (w := vibrating_static_window(imu, cfg)) is not None:
+            return w
+        if not cfg.align.in_motion or still_but_turning(imu, cfg):
             raise
-        return low_dynamics_window(imu, cfg)
+        try:
+            return low_dynamics_window(imu, cfg)
+        except InputError:
+            raise static_refusal from None
 
 
 def body_rotations(imu: ImuStream, i0: int, i1: int) -> np.ndarray:

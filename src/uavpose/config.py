@@ -79,6 +79,10 @@ class AlignConfig:
     # Without a static window: align on the lowest-dynamics stretch of motion_window_s within the
     # first motion_search_s of data (docs/design.md 5.4), or refuse when in_motion is false.
     in_motion: bool = True
+    # Still under vibration (motors running): the same tests on means over vibration_block_s, the
+    # gyro's steadiness instead of its mean, a mean below max_gyro_bias_rad_s (docs/design.md 5.4).
+    vibration_block_s: float = 0.1
+    max_gyro_bias_rad_s: float = 0.15  # a turn-on bias beyond this is wrong units or a turn [rad/s]
     motion_window_s: float = 1.0  # window of the in-motion alignment [s]
     motion_search_s: float = 20.0  # how far into the data the in-motion window is looked for [s]
     motion_velocity_sigma_m_s: float = 1.0  # prior on the velocity at an in-motion alignment [m/s]
@@ -88,6 +92,7 @@ class AlignConfig:
         _check(self, "align", positive=("window_s", "min_static_s", "acc_std_factor", "gyro_mean_factor",
                                         "acc_norm_tol_m_s2", "mag_heading_sigma_rad", "initial_ba_sigma_m_s2",
                                         "initial_bg_sigma_rad_s", "motion_window_s", "motion_search_s",
+                                        "vibration_block_s", "max_gyro_bias_rad_s",
                                         "motion_velocity_sigma_m_s", "motion_tilt_sigma_rad"),
                non_negative=("gyro_mean_floor_rad_s", "acc_std_floor_m_s2"))
         if self.min_static_s < self.window_s:

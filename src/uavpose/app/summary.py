@@ -49,7 +49,7 @@ def alignment_summary(res: RunResult, ds: Dataset, cfg: Config) -> dict:
     rpy = np.degrees(rots_to_rpy(R[None])[0])
     sd = res.sigma[0]
     return {"window_s": [w.t_start_s, w.t_end_s], "window_since_first_imu_s": [w.t_start_s - imu0, w.t_end_s - imu0],
-            "in_motion": w.in_motion,
+            "in_motion": w.in_motion, "still_under_vibration": w.vibrating,
             "roll_deg": float(rpy[0]), "pitch_deg": float(rpy[1]), "yaw_deg": float(rpy[2]),
             "q_WB": res.q_WB[0].tolist(), "b_a_m_s2": res.b_a[0].tolist(), "b_g_rad_s": res.b_g[0].tolist(),
             "sigma_theta_deg": np.degrees(sd[3:6]).tolist(), "sigma_b_a_m_s2": sd[9:12].tolist(),
