@@ -17,7 +17,7 @@ pytestmark = [pytest.mark.data, pytest.mark.slow,
               pytest.mark.skipif(not DATA.is_dir(), reason=f"real data absent: {DATA}")]
 
 
-@pytest.fixture(scope="module", params=LOGS)
+@pytest.fixture(scope="module")
 def compared(request, tmp_path_factory) -> tuple[dict, dict]:
     """(the eval row against PX4's attitude, the run's yaw_reference) of one log."""
     log = DATA / f"{request.param}.ulg"
@@ -34,15 +34,19 @@ def compared(request, tmp_path_factory) -> tuple[dict, dict]:
     return row, json.loads((tmp / "run" / "summary.json").read_text())["yaw_reference"]
 
 
+@pytest.mark.parametrize("compared", LOGS, indirect=True)
 def test_roll_and_pitch_within_half_a_degree(compared):
     row, yaw_ref = compared
     assert yaw_ref["north"] == "true" and row["n_matched"] > 500
     assert row["roll_deg"]["rmse"] <= 0.5 and row["pitch_deg"]["rmse"] <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="measured 6.9 deg (ecl_log008: the yaw drifts after alignment, no heading "
-                   "update by default) and 15.7 deg (pyulog sample: its magnetometer reads a 45 uT horizontal field "
-                   "where the WMM has 14 uT; PX4's own yaw moves 4 deg while the vehicle is still)")
+@pytest.mark.parametrize("compared", [
+    "ecl_log008",  # measured 1.12 deg: the magnetometer's yaw fused in flight (no VO), yaw-only
+    pytest.param("pyulog_sample_log_small", marks=pytest.mark.xfail(
+        strict=True, reason="its magnetometer reads a 45 uT horizontal field where the WMM has 14 uT; PX4's own yaw "
+                            "moves 4 deg while the vehicle is still")),
+], indirect=True)
 def test_yaw_within_two_degrees_with_declination(compared):
     row, _ = compared
     assert row["yaw_deg"]["rmse"] <= 2.0

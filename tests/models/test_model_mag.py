@@ -9,7 +9,7 @@ import pytest
 from uavpose.align import world_field_direction
 from uavpose.filter.eskf import Idx, NominalState
 from uavpose.geometry import quat_to_rot, rot_to_quat, rpy_to_rot
-from uavpose.models.mag import mag_heading_model
+from uavpose.models.mag import mag_heading_model, mag_yaw_model
 from model_jacobian import numeric_h
 
 SEED = 17
@@ -58,3 +58,21 @@ def test_residual_sign_and_wrap() -> None:
     # near the +-pi boundary the residual is wrapped, not 2 pi
     r_far, _, _ = mag_heading_model(x, field, DECL + np.radians(359.0), 0.01)
     assert r_far[0] == pytest.approx(np.radians(-1.0), abs=1e-12)
+
+
+@pytest.mark.parametrize("rpy_deg", [(15.0, -10.0, 40.0), (-30.0, 20.0, 175.0), (5.0, 35.0, -100.0)])
+def test_the_yaw_model_turns_the_heading_alone(rpy_deg) -> None:
+    """Along a rotation about the world's vertical, the yaw model's H is the true derivative; about
+    a horizontal axis (a tilt) it is zero, where the full model's is not."""
+    x = _state(rpy_deg)
+    field = _field_B(x)
+    r, H, R = mag_yaw_model(x, field, DECL, np.radians(1.0))
+    r_full, H_full, _ = mag_heading_model(x, field, DECL, np.radians(1.0))
+    assert r == r_full and R[0, 0] == np.radians(1.0) ** 2
+    R_WB = quat_to_rot(x.q_WB)
+    yaw, east, north = (R_WB.T @ e for e in np.eye(3)[[2, 0, 1]])  # body-frame axes of world rotations
+    assert H[0, Idx.theta] @ yaw == pytest.approx(H_full[0, Idx.theta] @ yaw, abs=1e-12)
+    assert H[0, Idx.theta] @ east == pytest.approx(0.0, abs=1e-12)
+    assert H[0, Idx.theta] @ north == pytest.approx(0.0, abs=1e-12)
+    assert abs(H_full[0, Idx.theta] @ north) > 0.5  # the full model tilts with an inclined field (tan 45 deg)
+    np.testing.assert_array_equal(np.delete(H[0], np.r_[3:6]), 0.0)

@@ -8,7 +8,7 @@ import numpy as np
 from ..config import Config
 from ..dataset import Calibration
 from ..filter.eskf import Eskf
-from ..models.mag import mag_heading_model
+from ..models.mag import mag_yaw_model
 from .counts import StreamCounts, fuse_or_refuse
 
 
@@ -23,7 +23,7 @@ class MagAiding:
         if not self.fuse_heading:
             counts.unused += 1
             return
-        model = mag_heading_model(kf.x, field_B, self.calib.mag_declination_rad, self.cfg.align.mag_heading_sigma_rad)
+        model = mag_yaw_model(kf.x, field_B, self.calib.mag_declination_rad, self.cfg.align.mag_heading_sigma_rad)
         rec = fuse_or_refuse(kf, model, "mag_heading", counts)
         if rec is None:
             return

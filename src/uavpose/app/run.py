@@ -17,6 +17,9 @@ Conventions (documented here once):
   absolute seconds; they are put on the dataset's epoch).
 - **IMU noise.** The recording's own noise densities (``imu0/sensor.yaml``, Kalibr) replace the
   filter's default ``imu`` section unless the ``--config`` file has an ``imu`` section.
+- **Magnetometer heading.** Without a VO (and unless the config file says), the magnetometer's
+  heading is fused in flight too (``vision.use_mag_heading``, the yaw-only model): it is then the
+  only aid of the yaw.
 - **IMU rate.** The declared one (config file, sensor.yaml, default) unless the stamps' median
   interval disagrees by more than 1 %: then the measured one (:mod:`uavpose.app.rates`); a rate the
   config file sets is kept, with a warning when the stamps disagree by more than 10 %.
@@ -157,6 +160,9 @@ def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config,
             gyroscope_random_walk=n.gyroscope_random_walk, rate_hz=n.rate_hz))
         source = rate_by = "the recording's IMU calibration"
     cfg, rate = resolve_imu_rate(cfg, ds, sets_rate, rate_by)
+    sets_heading = isinstance(raw.get("vision"), dict) and "use_mag_heading" in raw["vision"]
+    if ds.mag is not None and ds.vo is None and not sets_heading and cfg.align.use_magnetometer:
+        cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, use_mag_heading=True))
     return cfg, source, rate
 
 

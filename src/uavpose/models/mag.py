@@ -26,3 +26,16 @@ def mag_heading_model(
     H = np.zeros((1, 15))
     H[0, Idx.theta] = da_dm @ (-R_WB @ skew(field_B))
     return r, H, np.array([[sigma_rad**2]])
+
+
+def mag_yaw_model(
+    x: NominalState, field_B: np.ndarray, declination_rad: float, sigma_rad: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same residual with H on the yaw alone (docs/design.md 3.5): ``H_theta = -e_z^T R_WB``,
+    the heading's derivative along the world's vertical. A field the filter cannot explain
+    (iron nearby, an uncalibrated magnetometer) then turns the heading only, never the tilt
+    (PX4 EKF2 fuses its magnetometer yaw the same way)."""
+    r, _, R = mag_heading_model(x, field_B, declination_rad, sigma_rad)
+    H = np.zeros((1, 15))
+    H[0, Idx.theta] = -quat_to_rot(x.q_WB)[2]
+    return r, H, R
