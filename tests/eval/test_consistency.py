@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from eval_helpers import synthetic_trajectory
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
+from scipy.stats import chi2, gamma
 
 from uavpose.filter.eskf import Innovation
 from uavpose.errors import InputError
 from uavpose.eval.consistency import (
     chi2_bounds,
+    chi2_ppf,
     anees_over_matched_runs,
     anees_over_runs,
     consistency_over_runs,
@@ -49,6 +50,26 @@ class TestChi2Bounds:
     def test_bad_arguments(self):
         with pytest.raises(InputError):
             chi2_bounds(0, 10)
+
+
+class TestChi2Ppf:
+    """Without scipy.stats (for a fast report start), to the last bit of scipy.stats' own numbers."""
+
+    def test_bit_identical_to_scipy_stats(self):
+        q = np.array([1e-6, 0.0005, 0.025, 0.5, 0.975, 0.999, 1 - 1e-9])
+        for dof in (1, 2, 3, 6, 15, 150, 29000 * 6):
+            np.testing.assert_array_equal(chi2_ppf(q, dof), chi2.ppf(q, dof))
+        n = np.array([1, 7, 40, 1000])
+        np.testing.assert_array_equal(chi2_ppf(0.025, 6 * n), chi2.ppf(0.025, 6 * n))
+
+    def test_gated_bounds_are_scipy_stats_formula_to_the_bit(self):
+        for dof, n, gate in ((1, 3000, 0.999), (6, 29000, 0.999), (3, 10, 0.99)):
+            c = chi2.ppf(gate, dof)
+            m1 = dof * chi2.cdf(c, dof + 2) / gate
+            m2 = dof * (dof + 2) * chi2.cdf(c, dof + 4) / gate
+            var = m2 - m1 * m1
+            lo, hi = gamma.ppf([(1 - 0.95) / 2, (1 + 0.95) / 2], n * m1 * m1 / var, scale=var / m1) / n
+            assert gated_chi2_bounds(dof, n, 0.95, gate) == (float(lo), float(hi))
 
 
 class TestGatedChi2Bounds:

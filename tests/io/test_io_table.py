@@ -114,3 +114,30 @@ class TestPolicy:
         p.write_bytes(bytes(data))
         tab = finish(read_table(p, 7), "imu0")
         assert tab.report.malformed == 1
+
+
+class TestAllRowsAtOnce:
+    """read_table parses rows that all have the same width in one numpy call, and plain decimal
+    stamps with integers: the same table as row by row (which a single odd row falls back to)."""
+
+    STAMPS = ["1403715276.762142976", "1403715276.8", "1403715277", "1403715277.000000001", "1403715277.5e0",
+              "1403715278.1234567891", "1403715279.25"]
+
+    def _tum(self, tmp_path, name, extra=()):
+        rows = [f"{s} {i * 0.5} -1e-3 2 0 0 0 1" for i, s in enumerate(self.STAMPS)] + list(extra)
+        p = tmp_path / name
+        p.write_text("# t x y z qx qy qz qw\n" + "\n".join(rows) + "\n")
+        return p
+
+    def test_same_stamps_and_values_as_row_by_row(self, tmp_path):
+        fast = read_table(self._tum(tmp_path, "a.txt"), 8, sep=None, time_unit="s")
+        slow = read_table(self._tum(tmp_path, "b.txt", ["1403715280 1 2 3 0 0 0"]), (7, 8), sep=None, time_unit="s")
+        assert fast.t_ns.tolist() == [parse_ns(s, "s") for s in self.STAMPS]
+        n = len(self.STAMPS)
+        assert slow.t_ns[:n].tolist() == fast.t_ns.tolist()
+        np.testing.assert_array_equal(slow.values[:n], fast.values)
+        assert fast.line_no.tolist() == list(range(2, n + 2)) and fast.report.malformed == 0
+
+    def test_a_bad_row_still_counted(self, tmp_path):
+        tab = read_table(self._tum(tmp_path, "c.txt", ["1403715280 1 2 nan 0 0 0 1"]), 8, sep=None, time_unit="s")
+        assert tab.report.malformed == 1 and len(tab.t_ns) == len(self.STAMPS)

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2, gamma
+from scipy.special import chdtr, gammaincinv  # not scipy.stats: its import alone takes 0.5 s
 
 from ..errors import InputError
 from ..geometry import quats_mul, quats_to_rotvecs
@@ -92,11 +92,17 @@ def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
     return np.sum(w * w, axis=1)
 
 
+def chi2_ppf(q: Any, dof: Any) -> Any:
+    """χ²(dof) quantile at probability ``q`` (0 < q < 1): the formula of ``scipy.stats.chi2.ppf``,
+    2 γ⁻¹(dof/2, q), to the last bit (tests/eval/test_consistency.py)."""
+    return 2.0 * gammaincinv(np.asarray(dof) / 2.0, q)
+
+
 def chi2_bounds(dof: int, n_runs: int, prob: float = 0.95) -> tuple[float, float]:
     """Two-sided ``prob`` interval of the average of ``n_runs`` χ²(dof) values."""
     if dof < 1 or n_runs < 1 or not 0.0 < prob < 1.0:
         raise InputError(f"chi2_bounds: need dof >= 1, n_runs >= 1, 0 < prob < 1 (got {dof}, {n_runs}, {prob})")
-    lo, hi = chi2.ppf([(1.0 - prob) / 2.0, (1.0 + prob) / 2.0], dof * n_runs) / n_runs
+    lo, hi = chi2_ppf(np.array([(1.0 - prob) / 2.0, (1.0 + prob) / 2.0]), dof * n_runs) / n_runs
     return float(lo), float(hi)
 
 
@@ -112,12 +118,12 @@ def gated_chi2_bounds(dof: int, n: int, prob: float = 0.95, gate_probability: fl
         return chi2_bounds(dof, n, prob)
     if dof < 1 or n < 1 or not 0.0 < prob < 1.0 or not 0.0 < gate_probability < 1.0:
         raise InputError(f"gated_chi2_bounds: need dof >= 1, n >= 1, 0 < prob, gate < 1 (got {dof}, {n}, {prob}, {gate_probability})")
-    c = chi2.ppf(gate_probability, dof)
-    m1 = dof * chi2.cdf(c, dof + 2) / gate_probability
-    m2 = dof * (dof + 2) * chi2.cdf(c, dof + 4) / gate_probability
+    c = chi2_ppf(gate_probability, dof)
+    m1 = dof * chdtr(dof + 2, c) / gate_probability  # the χ²(dof + 2) cdf at c
+    m2 = dof * (dof + 2) * chdtr(dof + 4, c) / gate_probability
     var = m2 - m1 * m1
     shape, scale = n * m1 * m1 / var, var / m1
-    lo, hi = gamma.ppf([(1.0 - prob) / 2.0, (1.0 + prob) / 2.0], shape, scale=scale) / n
+    lo, hi = gammaincinv(shape, np.array([(1.0 - prob) / 2.0, (1.0 + prob) / 2.0])) * scale / n  # gamma.ppf
     return float(lo), float(hi)
 
 
@@ -158,8 +164,8 @@ def anees_over_runs(values: np.ndarray, dof: int, prob: float = 0.95) -> dict:
         raise InputError("anees_over_runs: no NEES values")
     a = np.nanmean(v[:, keep], axis=0)
     n = n[keep]
-    lo = chi2.ppf((1.0 - prob) / 2.0, dof * n) / n
-    hi = chi2.ppf((1.0 + prob) / 2.0, dof * n) / n
+    lo = chi2_ppf((1.0 - prob) / 2.0, dof * n) / n
+    hi = chi2_ppf((1.0 + prob) / 2.0, dof * n) / n
     runs = int(n.max())
     return {
         "dof": int(dof),

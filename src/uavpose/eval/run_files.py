@@ -63,11 +63,48 @@ SCALE_PAIR_COLUMNS = ("z_vo", "h_range", "weight", "used")
 STREAM_COLUMNS = ("stream", "used", "gated", "late")
 
 
-def _parse_column(values: list[str]) -> np.ndarray:
+def _parse_column(values: list[str] | tuple[str, ...]) -> np.ndarray:
+    try:  # numpy parses with Python's float(); an empty field or text falls through to the loop
+        return np.array(values, dtype=float)
+    except ValueError:
+        pass
     try:
         return np.array([float(v) if v.strip() != "" else np.nan for v in values])
     except ValueError:
         return np.array([v.strip() for v in values])
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _columns_at_once(data: list[str], header: list[str]) -> dict[str, np.ndarray] | None:
+    """The columns as :func:`read_csv_columns` parses them, by numpy's C reader (about 3x faster
+    on a long states.csv); None where that could differ (quotes, an empty or ragged field, a
+    column with text after numbers): then the rows are read by the csv module."""
+    if not data or any('"' in ln for ln in data):
+        return None
+    first = data[0].split(",")
+    if len(first) != len(header) or any(f.strip() == "" for f in first):
+        return None
+    text = [i for i, f in enumerate(first) if not _is_number(f)]
+    numeric = [i for i in range(len(header)) if i not in text]
+    try:
+        values = np.loadtxt(data, delimiter=",", usecols=numeric, dtype=float, comments=None, ndmin=2) if numeric else None
+        words = np.loadtxt(data, delimiter=",", usecols=text, dtype=str, comments=None, ndmin=2) if text else None
+    except ValueError:
+        return None
+    out, columns = {}, values.T.copy() if values is not None else None  # each column contiguous
+    for i, name in enumerate(header):
+        if i in text:
+            out[name] = np.array([w.strip() for w in words[:, text.index(i)].tolist()])
+        else:
+            out[name] = columns[numeric.index(i)]
+    return out
 
 
 def read_csv_columns(path: Path, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
@@ -85,14 +122,22 @@ def read_csv_columns(path: Path, required: tuple[str, ...] = ()) -> dict[str, np
     if not lines:
         raise InputError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in next(csv.reader([lines[0].lstrip("#")]))]
-    body = list(csv.reader(ln for ln in lines[1:] if not ln.startswith("#")))
+    data = [ln for ln in lines[1:] if not ln.startswith("#")]
+    fast = _columns_at_once(data, header)
+    if fast is not None:
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
+        return fast
+    body = list(csv.reader(data))
     for k, r in enumerate(body, start=2):
         if len(r) != len(header):
             raise InputError(f"{path}: row {k} has {len(r)} fields, header has {len(header)}")
     missing = [c for c in required if c not in header]
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
-    return {name: _parse_column([r[i] for r in body]) for i, name in enumerate(header)}
+    columns = list(zip(*body)) if body else [() for _ in header]
+    return {name: _parse_column(col) for name, col in zip(header, columns)}
 
 
 def read_json(path: Path) -> Any:

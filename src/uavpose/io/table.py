@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import bisect
 import logging
+import math
 import re
 from dataclasses import asdict, dataclass
 from decimal import Decimal, InvalidOperation
@@ -163,6 +164,9 @@ def read_table(path: str | Path, ncols: int | tuple[int, ...] | None, sep: str |
     allowed = (ncols,) if isinstance(ncols, int) else tuple(ncols)
     width = max(allowed)
     report = ReadReport(rows=len(rows))
+    fast = _parse_rows_at_once(rows, allowed, width, time_unit, nan_ok)
+    if fast is not None:
+        return Table(path, header, units, comments, *fast, report)
     t_list: list[int] = []
     v_list: list[list[float]] = []
     n_list: list[int] = []
@@ -176,6 +180,37 @@ def read_table(path: str | Path, ncols: int | tuple[int, ...] | None, sep: str |
     values = np.array(v_list, dtype=float).reshape(len(v_list), width - 1)
     return Table(path, header, units, comments, np.array(t_list, dtype=np.int64), values,
                  np.array(n_list, dtype=np.int64), report)
+
+
+def _stamp_ns(text: str, time_unit: str) -> int:
+    """:func:`parse_ns`, with a short way for plain decimal seconds (``1403715276.762142976``:
+    ASCII digits, at most 9 decimals), which is exact integer arithmetic as Decimal's is."""
+    whole, dot, frac = text.partition(".")
+    if (time_unit == "s" and 0 < len(whole) <= 12 and len(frac) <= 9 and whole.isascii() and whole.isdigit()
+            and (frac.isascii() and frac.isdigit() if frac else not dot)):
+        value = int(whole) * 1_000_000_000 + (int(frac.ljust(9, "0")) if frac else 0)
+        if value <= _MAX_ABS_NS:
+            return value
+    return parse_ns(text, time_unit)
+
+
+def _parse_rows_at_once(rows: list[tuple[int, list[str]]], allowed: tuple[int, ...], width: int, time_unit: str,
+                        nan_ok: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(t_ns, values, line_no) of rows that all have ``width`` fields, all parse and are finite
+    where they must be: what :func:`_parse_row` gives row by row, with numpy's parse (Python's
+    float()) of all values at once. None when any row is not so (then the rows are parsed one by one)."""
+    if not rows or width not in allowed or any(len(f) != width for _, f in rows):
+        return None
+    try:
+        values = np.array([f[1:] for _, f in rows], dtype=float).reshape(len(rows), width - 1)
+        t_ns = np.array([_stamp_ns(f[0], time_unit) for _, f in rows], dtype=np.int64)
+    except (ValueError, ArithmeticError, InvalidOperation, OverflowError):
+        return None
+    strict = np.setdiff1d(np.arange(width - 1), np.array(nan_ok, dtype=int))
+    if not np.isfinite(values[:, strict]).all():
+        return None
+    values[~np.isfinite(values)] = np.nan  # inf in a nan_ok column is stored as NaN, as row by row
+    return t_ns, values, np.array([n for n, _ in rows], dtype=np.int64)
 
 
 def _parse_row(fields: list[str], allowed: tuple[int, ...], width: int, time_unit: str,
@@ -192,7 +227,7 @@ def _parse_row(fields: list[str], allowed: tuple[int, ...], width: int, time_uni
     except ValueError:
         return "a field is not a number"
     for j, v in enumerate(vals):
-        if not np.isfinite(v):
+        if not math.isfinite(v):
             if j not in nan_ok:
                 return f"non-finite value in column {j + 2}"
             vals[j] = np.nan

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from .camera import Camera
@@ -79,6 +78,7 @@ class OrbExtractor:
     """Grid-spread FAST + ORB descriptors on an image pyramid (see module doc)."""
 
     def __init__(self, camera: Camera, cfg: VoConfig) -> None:
+        import cv2  # in the function: OpenCV loads only when the VO runs
         self.camera = camera
         self.cfg = cfg
         self.budgets = _level_budgets(cfg)
@@ -98,6 +98,7 @@ class OrbExtractor:
 
     def _corners(self, level: np.ndarray, fast) -> tuple[np.ndarray, np.ndarray]:
         """FAST corners inside the border: (pixel (n,2) float32, score (n,) float32), raster order."""
+        import cv2  # in the function: OpenCV loads only when the VO runs
         found = fast.detect(level)
         if not found:
             return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
@@ -121,6 +122,7 @@ class OrbExtractor:
         pick of ``spread_over_grid`` (the best corner of the ``budget`` strongest cells) is among them, in the
         same order: the low-threshold pass is skipped. It is tried on a level when the last frame's
         strong corners filled enough cells there."""
+        import cv2  # in the function: OpenCV loads only when the VO runs
         cfg = self.cfg
         level = img
         if lv > 0:
@@ -147,6 +149,7 @@ class OrbExtractor:
         return uv, score[keep]
 
     def extract(self, image: np.ndarray) -> Features:
+        import cv2  # in the function: OpenCV loads only when the VO runs
         cfg = self.cfg
         img = image if image.dtype == np.uint8 else np.clip(image, 0, 255).astype(np.uint8)
         uv_l, score_l, octave_l = [], [], []

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ..geometry import rotation_angle_deg
@@ -169,6 +168,7 @@ def two_view(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig,
 
 def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1: np.ndarray, i2: np.ndarray,
                     rng_seed: int) -> TwoViewResult | None:
+    import cv2  # in the function: OpenCV loads only when the VO runs
     x1, x2 = f1.xy[i1], f2.xy[i2]
     s2 = (cfg.pixel_sigma * cfg.scale_factor ** f2.octave[i2]) ** 2
     inv_s2 = 1.0 / s2

@@ -4,7 +4,6 @@ ORBmatcher, vectorised: a k-d tree gives the keypoints near each projection."""
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -79,6 +78,7 @@ def search_by_projection(T_CW: np.ndarray, K: np.ndarray, p_W: np.ndarray, desc:
 def match_ratio(desc_q: np.ndarray, desc_t: np.ndarray, ratio: float, max_hamming: int = 100,
                 mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Brute-force Hamming matching with Lowe's ratio test and one match per train descriptor."""
+    import cv2  # in the function: OpenCV loads only when the VO runs
     if len(desc_q) < 2 or len(desc_t) < 2:
         return np.zeros(0, int), np.zeros(0, int)
     bf = cv2.BFMatcher(cv2.NORM_HAMMING)

@@ -12,7 +12,6 @@ import logging
 from pathlib import Path
 from typing import Iterable, Iterator
 
-import cv2
 import numpy as np
 
 from ..dataset import CameraModel, VoStream
@@ -170,6 +169,7 @@ def image_frames(files: list[Path], t_ns: np.ndarray, skipped: dict[str, list[st
     """(t_s from the first image, grey frame) of image files with ns times; one decoded at a time.
     A frame that cannot be used (:func:`frame_problem`) is skipped and listed in ``skipped``
     (problem -> file names)."""
+    import cv2  # in the function: OpenCV loads only when the VO runs
     size = None
     for t, f in zip(t_ns.tolist(), files):
         img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
@@ -205,6 +205,7 @@ def run_vo_folder(input_path: str | Path, out_dir: str | Path, camera: CameraMod
     ``times``: a file of seconds per line or an array [s]; else cam0/data.csv, a times.txt beside the
     images or numeric (ns) file names.
     """
+    import cv2  # in the function: OpenCV loads only when the VO runs
     folder = Path(input_path)
     inputs = (folder, times if isinstance(times, (str, Path)) else None,
               intrinsics if isinstance(intrinsics, (str, Path)) else None)

@@ -15,7 +15,6 @@ import time
 from dataclasses import dataclass, field
 from enum import IntEnum
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -181,6 +180,7 @@ class VisualOdometry:
 
     def _pnp(self, T_guess: np.ndarray, ids: np.ndarray, feats: Features):
         """PnP + RANSAC on descriptor matches with the map points visible from the last pose."""
+        import cv2  # in the function: OpenCV loads only when the VO runs
         m, cfg = self.map, self.cfg
         p_C = transform(T_guess, m.p_W[ids])
         cand = ids[p_C[:, 2] > 0]
