@@ -173,3 +173,19 @@ def test_a_signal_mid_write_leaves_the_old_folder_and_the_next_run_cleans_up(tmp
             time.sleep(0.05)
     assert (out / "result.txt").read_text() == "next"
     assert _hidden(tmp_path) == []
+
+
+def test_a_tilde_is_taken_literally_by_the_checks_as_by_the_writes(tmp_path, monkeypatch):
+    """A quoted ``~/out`` is the folder ``./~/out`` for the writes; the checks must see the same
+    folder, not the home directory's."""
+    home, work = tmp_path / "home", tmp_path / "work"
+    home.mkdir()
+    work.mkdir()
+    (home / "out").mkdir()
+    (home / "out" / "mine.txt").write_text("keep")
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(work)
+    with output_folder("~/out", [], overwrite=False) as tmp:
+        (tmp / "a.txt").write_text("new")
+    assert (work / "~" / "out" / "a.txt").read_text() == "new"
+    assert (home / "out" / "mine.txt").read_text() == "keep" and not (home / "out" / "a.txt").exists()

@@ -36,7 +36,7 @@ _RENAME_EXCHANGE = 2  # linux/fs.h
 
 
 def _resolved(p: str | Path) -> Path:
-    return Path(os.path.realpath(os.path.expanduser(str(p))))
+    return Path(os.path.realpath(str(p)))  # literally, as every write takes it (a shell expands ~ before)
 
 
 def _within(inner: Path, outer: Path) -> bool:
