@@ -306,7 +306,10 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
         raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
-    return from_dict(cls, data, str(path))
+    try:
+        return from_dict(cls, data, str(path))
+    except ConfigError as e:  # a section's own check names the field, not the file
+        raise ConfigError(str(e) if str(e).startswith(str(path)) else f"{path}: {e}") from None
 
 
 def dump_yaml(obj: Any) -> str:

@@ -103,19 +103,34 @@ def read_json(path: Path) -> Any:
         raise InputError(f"{path}: cannot read JSON ({e})") from e
 
 
+def _count(value: Any, where: str) -> int:
+    """A per-stream count: a non-negative whole number, else an error naming ``where``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {value!r} is not a count") from None
+    if not (np.isfinite(number) and number >= 0 and number == int(number)):
+        raise InputError(f"{where}: {value!r} is not a count (a whole number >= 0)")
+    return int(number)
+
+
 def stream_counts(run_dir: Path) -> dict[str, dict[str, int]] | None:
     """Per-stream used/gated/late counts from ``streams.csv`` or ``summary.json``, or None."""
     path = run_dir / "streams.csv"
     if path.exists():
         cols = read_csv_columns(path, STREAM_COLUMNS)
-        return {
-            str(s): {k: int(cols[k][i]) for k in ("used", "gated", "late")} for i, s in enumerate(cols["stream"])
-        }
+        return {str(s): {k: _count(cols[k][i], f"{path}: row {i + 2} {k}") for k in ("used", "gated", "late")}
+                for i, s in enumerate(cols["stream"])}
     path = run_dir / "summary.json"
     if path.exists():
-        streams = read_json(path).get("streams")
+        summary = read_json(path)
+        streams = summary.get("streams") if isinstance(summary, dict) else None
         if isinstance(streams, dict):
-            return {str(s): {k: int(v.get(k, 0)) for k in ("used", "gated", "late")} for s, v in streams.items()}
+            for s, v in streams.items():
+                if not isinstance(v, dict):
+                    raise InputError(f"{path}: streams.{s} is not a mapping of counts")
+            return {str(s): {k: _count(v.get(k, 0), f"{path}: streams.{s}.{k}") for k in ("used", "gated", "late")}
+                    for s, v in streams.items()}
     return None
 
 

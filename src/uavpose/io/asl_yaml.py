@@ -22,6 +22,7 @@ from ..errors import InputError
 _DISTORTION_NAMES = {"radial-tangential": "radtan", "radtan": "radtan", "plumb_bob": "radtan",
                      "equidistant": "equidistant", "fisheye": "equidistant"}
 _N_COEFFS = {"radtan": (4, 5), "equidistant": (4,)}
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's when built with it: ~10x faster
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
@@ -34,7 +35,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     if text.startswith("%YAML:"):
         text = text.split("\n", 1)[1] if "\n" in text else ""
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as e:
         raise InputError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from e
     if not isinstance(data, dict):

@@ -78,6 +78,11 @@ def select_topics(conns: dict[str, str], topics: dict[str, str | None] | None, p
     return chosen
 
 
+def _first_line(e: Exception) -> str:
+    """The start of an exception's message, on one line (yaml and sqlite errors span several)."""
+    return " ".join(str(e).split())[:160]
+
+
 def _stamp(msg: Any) -> int:
     s = msg.header.stamp
     return int(s.sec) * 1_000_000_000 + int(s.nanosec)
@@ -177,7 +182,7 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as e:  # noqa: BLE001 - rosbags raises many kinds on a corrupt bag
-        raise InputError(f"{path}: not a readable ROS bag ({type(e).__name__}: {str(e)[:120]})") from e
+        raise InputError(f"{path}: not a readable ROS bag ({type(e).__name__}: {_first_line(e)})") from e
     try:
         conns = {c.topic: c for c in reader.connections}
         chosen = select_topics({t: c.msgtype for t, c in conns.items()}, topics, path)
@@ -185,7 +190,7 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
     except InputError:
         raise
     except Exception as e:  # noqa: BLE001 - a bag that fails while reading
-        raise InputError(f"{path}: cannot read the bag ({type(e).__name__}: {str(e)[:120]})") from e
+        raise InputError(f"{path}: cannot read the bag ({type(e).__name__}: {_first_line(e)})") from e
     finally:
         reader.close()
     if calib is None:

@@ -252,19 +252,28 @@ def read_kitti_poses(path: str | Path, times: str | Path | None = None, t0_ns: i
     times_path = Path(times) if times is not None else find_times_file(path)
     if times_path is None:
         log.warning("%s: no KITTI times file found; t_s is the frame index", path)
-        return Trajectory(np.array(idx, dtype=float), m[:, :, 3], rots_to_quats(m[:, :, :3]), None,
-                          report=rep.as_dict())
+        return _file_trajectory(path, np.array(idx, dtype=float), m[:, :, 3], rots_to_quats(m[:, :, :3]), None,
+                                report=rep.as_dict())
     t_ns = read_times(times_path)
     if len(t_ns) != n_lines:
         raise InputError(f"{times_path}: {len(t_ns)} times for {n_lines} poses in {path}")
     t_ns = t_ns[idx]
     t0 = int(t_ns[0]) if t0_ns is None else int(t0_ns)
-    return Trajectory(to_seconds(t_ns, t0), m[:, :, 3], rots_to_quats(m[:, :, :3]), t0, report=rep.as_dict())
+    return _file_trajectory(path, to_seconds(t_ns, t0), m[:, :, 3], rots_to_quats(m[:, :, :3]), t0,
+                            report=rep.as_dict())
+
+
+def _file_trajectory(path: Path, *args, **kwargs) -> Trajectory:
+    """A :class:`Trajectory` of rows read from ``path``; a rule it breaks is an error naming the file."""
+    try:
+        return Trajectory(*args, **kwargs)
+    except InputError as e:
+        raise InputError(f"{path}: {e}") from None
 
 
 def _from_ns(tab: Table, p: np.ndarray, q: np.ndarray, t0_ns: int | None, **extra: np.ndarray) -> Trajectory:
     t0 = int(tab.t_ns[0]) if t0_ns is None else int(t0_ns)
-    return Trajectory(to_seconds(tab.t_ns, t0), p, q, t0, report=tab.report.as_dict(), **extra)
+    return _file_trajectory(tab.path, to_seconds(tab.t_ns, t0), p, q, t0, report=tab.report.as_dict(), **extra)
 
 
 # ------------------------------------------------------------------------------------- writing

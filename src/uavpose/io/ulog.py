@@ -170,7 +170,7 @@ def read_ulog(path: str | Path, calib: Calibration | None = None) -> Dataset:
         with contextlib.redirect_stdout(said):  # pyulog prints its warnings
             ulog = ULog(str(path), list(TOPICS))
     except Exception as e:  # noqa: BLE001 - pyulog raises many kinds on a corrupt file
-        raise InputError(f"{path}: not a readable ULog ({type(e).__name__}: {str(e)[:120]})") from e
+        raise InputError(f"{path}: not a readable ULog ({type(e).__name__}: {' '.join(str(e).split())[:160]})") from e
     if said.getvalue().strip():
         log.warning("%s: pyulog: %s", path, " | ".join(said.getvalue().split("\n"))[:300])
     s, found = ulog_streams(ulog.data_list, str(path))
