@@ -102,9 +102,9 @@ def test_unreadable_bags(tmp_path):
     a = make_dataset(3, n_imu=200)
     write_bag(a, tmp_path / "t.bag", version=1)
     data = (tmp_path / "t.bag").read_bytes()
-    (tmp_path / "trunc.bag").write_bytes(data[: len(data) // 2])
+    (tmp_path / "trunc.bag").write_bytes(data[:200])  # the first connection is cut: nothing usable
     with pytest.raises(InputError, match="trunc.bag"):
-        read_bag(tmp_path / "trunc.bag")
+        read_bag(tmp_path / "trunc.bag")  # a bag cut later is read in part: test_io_truncated.py
 
 
 def test_writer_refuses(tmp_path):

@@ -89,7 +89,13 @@ def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
                    "semi-definite): the filter's sigmas may be too small there")
     if c["imu"].dropped:
         out.append(f"imu: {c['imu'].dropped} sample(s) beyond the sensor's range skipped")
-    if ds.meta.get("file_corrupt"):
+    cut = ds.meta.get("file_truncated")
+    if cut:
+        got = f"{cut['bytes_read']} of {cut['bytes_total']} bytes parsed" if cut.get("bytes_read") is not None else \
+            f"file of {cut['bytes_total']} bytes"
+        out.append(f"{ds.meta.get('source', 'input')}: truncated or corrupt file ({cut['reason']}; {got}), "
+                   f"only what parsed was used")
+    elif ds.meta.get("file_corrupt"):
         out.append(f"{ds.meta.get('source', 'input')}: corrupt file, only what parsed was used")
     return out
 

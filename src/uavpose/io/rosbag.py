@@ -34,6 +34,7 @@ from ..errors import InputError
 from ..geometry import quats_to_rots
 from .assemble import NsStreams, build_dataset
 from .checks import check_acc, check_gyro, check_mag
+from .rosbag_open import open_bag
 from .table import ReadReport, Table, finish
 
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped",
@@ -169,28 +170,23 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
              gt_topic: str | None = None, calib: Calibration | None = None,
              image_dir: str | Path | None = None) -> Dataset:
     """Read a ROS 1 or ROS 2 bag into a :class:`Dataset` (module docstring for the rules)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     path = Path(path)
     topics = dict(topics or {})
     if vo_topic is not None:
         topics["vo"] = vo_topic
     if gt_topic is not None:
         topics["truth"] = gt_topic
+    reader = open_bag(path)
     try:
-        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        reader.open()
-    except Exception as e:  # noqa: BLE001 - rosbags raises many kinds on a corrupt bag
-        raise InputError(f"{path}: not a readable ROS bag ({type(e).__name__}: {_first_line(e)})") from e
-    try:
-        conns = {c.topic: c for c in reader.connections}
-        chosen = select_topics({t: c.msgtype for t, c in conns.items()}, topics, path)
-        s, range_limits, skipped = _read_streams(reader, conns, chosen, path, image_dir)
+        chosen, s, range_limits, skipped = _read_opened(reader, path, topics, image_dir)
     except InputError:
         raise
-    except Exception as e:  # noqa: BLE001 - a bag that fails while reading
-        raise InputError(f"{path}: cannot read the bag ({type(e).__name__}: {_first_line(e)})") from e
+    except Exception as e:  # noqa: BLE001 - a bag that fails part way: scanned, else an error
+        if reader.damage is not None:
+            raise InputError(f"{path}: cannot read the bag ({type(e).__name__}: {_first_line(e)})") from e
+        reader.close()
+        reader = open_bag(path, failed=e)
+        chosen, s, range_limits, skipped = _read_opened(reader, path, topics, image_dir)
     finally:
         reader.close()
     if calib is None:
@@ -198,7 +194,27 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
     meta = {"source": str(path), "format": "rosbag", "topics": chosen, "simulated": False}
     if skipped:
         meta["images_skipped"] = skipped
+    if reader.damage is not None:
+        meta |= {"file_corrupt": True, "file_truncated": reader.damage}
+        _warn_damaged(path, reader.damage, s.reports)
     return build_dataset(s, calib, path.stem if path.suffix == ".bag" else path.name, meta, source=str(path))
+
+
+def _read_opened(reader: Any, path: Path, topics: dict, image_dir: Any) -> tuple:
+    conns = {c.topic: c for c in reader.connections}
+    chosen = select_topics({t: c.msgtype for t, c in conns.items()}, topics, path)
+    return (chosen, *_read_streams(reader, conns, chosen, path, image_dir))
+
+
+def _warn_damaged(path: Path, damage: dict, reports: dict) -> None:
+    """A bag read by a scan: say so, with the bytes parsed and the messages used per stream."""
+    import logging
+
+    read, total = damage["bytes_read"], damage["bytes_total"]
+    how = f"{read} of {total} bytes parsed" if read is not None else f"{total} bytes, rows read up to the damage"
+    per = ", ".join(f"{k} {r['used']}" for k, r in reports.items())
+    logging.getLogger(__name__).warning("%s: truncated or corrupt bag (%s); read as far as it parses: %s; "
+                                        "messages used: %s", path, damage["reason"], how, per)
 
 
 def _read_streams(reader: Any, conns: dict, chosen: dict, path: Path, image_dir: Any) -> tuple[NsStreams, Any, int]:

@@ -176,10 +176,32 @@ def read_ulog(path: str | Path, calib: Calibration | None = None) -> Dataset:
     s, found = ulog_streams(ulog.data_list, str(path))
     if calib is None:
         calib = Calibration(T_BC=np.eye(4), **found)
-    meta = {"source": str(path), "format": "ulog", "simulated": False, "file_corrupt": bool(ulog.file_corruption)}
+    parsed, total = ulog_extent(path)
+    meta = {"source": str(path), "format": "ulog", "simulated": False,
+            "file_corrupt": bool(ulog.file_corruption) or parsed < total}
+    if parsed < total:
+        meta["file_truncated"] = {"reason": "the last message is cut", "bytes_read": parsed, "bytes_total": total}
     ds = build_dataset(s, calib, path.stem, meta, source=str(path))
-    if ulog.file_corruption:
+    if meta["file_corrupt"]:
         span = float(ds.imu.t_s[-1] - ds.imu.t_s[0]) if len(ds.imu) else 0.0
-        log.warning("%s: corrupt ULog (pyulog found corrupt data): only what parsed is used, %d IMU samples over "
-                    "%.1f s, %d VO poses", path, len(ds.imu), span, len(ds.vo) if ds.vo is not None else 0)
+        what = "corrupt ULog (pyulog found corrupt data)" if ulog.file_corruption else "truncated ULog"
+        log.warning("%s: %s: %d of %d bytes parsed; only what parsed is used, %d IMU samples over %.1f s, "
+                    "%d VO poses", path, what, parsed, total, len(ds.imu), span, len(ds.vo) if ds.vo is not None else 0)
     return ds
+
+
+def ulog_extent(path: Path) -> tuple[int, int]:
+    """(bytes up to the end of the last complete message, file size) of a ULog.
+
+    A ULog is a 16-byte header and messages of ``uint16 size, uint8 type, size bytes``; a file that
+    does not end on a message boundary was cut (a cut on a boundary cannot be told from a log that
+    ended there). pyulog drops the incomplete message without a word, hence this walk.
+    """
+    data = path.read_bytes()
+    pos, n = 16, len(data)
+    while pos + 3 <= n:
+        end = pos + 3 + int.from_bytes(data[pos:pos + 2], "little")
+        if end > n:
+            break
+        pos = end
+    return min(pos, n), n
