@@ -1,8 +1,8 @@
 """The readers' fuzz harness: mutate a valid file's bytes, read, and sort the outcome.
 
-A case is ``(kind, seed)``: hypothesis draws both, :func:`mutate` turns the original bytes into the
-case's bytes with ``random.Random(seed)`` (a cheap case: two draws; hypothesis still shrinks the
-kind and the seed). Kinds cover random finite and non-finite numbers, huge values, wrong units,
+A case is one hypothesis-drawn integer ``seed``: its kind is ``kinds[seed % len(kinds)]`` and
+:func:`mutate` turns the original bytes into the case's bytes with ``random.Random(seed)`` (one
+draw, the cheapest example hypothesis makes, ~0.4 ms; every example is a distinct seed). Kinds cover random finite and non-finite numbers, huge values, wrong units,
 unsorted and duplicate stamps, wrong column counts, empty files, binary junk, truncation at a
 random byte offset, byte flips and non-UTF-8 bytes.
 
@@ -16,6 +16,7 @@ and that the number of cases run reaches the tier's count.
 from __future__ import annotations
 
 import logging
+import os
 import random
 import re
 import signal
@@ -31,10 +32,9 @@ from hypothesis import strategies as st
 
 from uavpose.errors import UavposeError
 
-CASE_LIMIT_S = 5.0  # a case longer than this is a hang (the slowest reader takes ~0.1 s)
+CASE_LIMIT_S = 5.0  # a case longer than this is a hang (the slowest reader takes ~0.02 s)
 QUICK_CASES = 60
-SLOW_CASES = 10_000
-BATCH = 4  # cases per hypothesis example: a draw is cheap, an example is not
+SLOW_CASES = int(os.environ.get("UAVPOSE_FUZZ_CASES", "10000"))  # per reader; the issue asks 10,000
 TIERS = [pytest.param(QUICK_CASES, id="quick"), pytest.param(SLOW_CASES, id="slow", marks=pytest.mark.slow)]
 
 TEXT_KINDS = ("flip", "truncate", "nonfinite", "huge", "units", "unsorted", "duplicate", "columns", "delete",
@@ -206,16 +206,15 @@ def fuzz(r: Reader, n_cases: int) -> Tally:
     mutates one of ``r.files`` and reads under :func:`run_case`."""
     tally = Tally(r.name)
     targets = sorted(r.files)
-    case = st.tuples(st.sampled_from(r.kinds), st.integers(0, 2**32 - 1))
 
-    @settings(max_examples=-(-n_cases // BATCH), derandomize=True, database=None, deadline=None,
+    @settings(max_examples=n_cases, derandomize=True, database=None, deadline=None,
               phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
-    @given(st.lists(case, min_size=BATCH, max_size=BATCH))
-    def run(cases):
-        for kind, seed in cases:
-            target = targets[seed % len(targets)]
-            target.write_bytes(mutate(r.files[target], kind, seed))
-            run_case(tally, kind, seed, r.read, r.check, r.names or (target.name,))
+    @given(st.integers(0, 2**32 - 1))
+    def run(seed):
+        kind, target = r.kinds[seed % len(r.kinds)], targets[(seed // len(r.kinds)) % len(targets)]
+        target.write_bytes(mutate(r.files[target], kind, seed))
+        run_case(tally, kind, seed, r.read, r.check, r.names or (target.name,))
+        if len(targets) > 1:  # the next case may mutate another file: this one back as it was
             target.write_bytes(r.files[target])
 
     start = time.perf_counter()
@@ -239,6 +238,6 @@ def as_is(*paths: Path) -> dict[Path, bytes]:
 
 def assert_clean(tally: Tally, n_cases: int) -> None:
     """The suite's property: enough cases, none foreign, none hung, and both outcomes seen."""
-    assert tally.cases >= n_cases, tally.line()
+    assert len(tally.distinct) >= n_cases, tally.line()
     assert tally.counts["foreign"] == 0 and tally.counts["hang"] == 0, (tally.line(), tally.foreign)
     assert tally.counts["error"] > 0, tally.line()  # the mutations do break the files

@@ -38,7 +38,7 @@ def work(tmp_path_factory) -> Path:
 def test_fuzz_asl_folder(work, n):
     rec = work / "rec"
     if not rec.exists():
-        write_asl(make_dataset(5, n_imu=240, frames=True), rec)
+        write_asl(make_dataset(5, n_imu=120, frames=True), rec)
     files = as_is(*(rec / "mav0" / f for f in ASL_FILES))
     fuzz(Reader("asl folder", files, lambda: read_asl(rec), check_dataset, names=(str(rec),)), n)
 

@@ -17,7 +17,7 @@ from uavpose.eval.trajectory import load_trajectory
 from uavpose.io.kalibr import read_kalibr_camchain, read_kalibr_imu, write_kalibr_camchain, write_kalibr_imu
 from uavpose.io.trajectory import Trajectory, read_trajectory, write_trajectory
 
-N_ROWS = 120  # one bad row is under the 1 % policy, so mutated files are read as well as refused
+N_ROWS = 101  # one bad row is under the 1 % policy, so mutated files are read as well as refused
 
 
 def _trajectory(seed: int = 3) -> Trajectory:

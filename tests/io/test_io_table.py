@@ -38,7 +38,7 @@ class TestParseNs:
 
     @pytest.mark.parametrize("bad", ["1403636579e58555392", "-9e999999999"])
     def test_a_huge_exponent_in_ns_is_refused_before_it_is_made_an_int(self, bad):
-        """One flipped byte of an EuRoC stamp (found by test_io_corrupt's byte flips): as an int
+        """One flipped byte of an EuRoC stamp (found by the readers' fuzz suite's byte flips): as an int
         it has 58 million digits, which took minutes to build (CI hung on it)."""
         with pytest.raises(ValueError, match="out of range"):
             parse_ns(bad, "ns")

@@ -72,8 +72,10 @@ class Bag:
         return self.typestore.deserialize_ros1(raw, msgtype)
 
     def close(self) -> None:
-        if self.reader is not None:
-            self.reader.close()
+        """Close the rosbags reader, once (a scanned bag holds no file open)."""
+        reader, self.reader = self.reader, None
+        if reader is not None:
+            reader.close()
 
 
 @functools.lru_cache(maxsize=8)
