@@ -100,9 +100,9 @@ def _typestore(definitions: tuple[tuple[str, str, str], ...]) -> Any:
 
 
 def _store_for(connections: list[Any]) -> Any:
-    defs = tuple(sorted({(c.msgtype, c.msgdef.format.name, c.msgdef.data) for c in connections
-                         if c.msgdef.format.name != "NONE"}))
-    return _typestore(defs)
+    """The cached type store of rosbags connections' embedded definitions."""
+    return _typestore(tuple(sorted({(c.msgtype, c.msgdef.format.name, c.msgdef.data) for c in connections
+                                    if c.msgdef.format.name != "NONE"})))
 
 
 def open_bag(path: Path, failed: Exception | None = None) -> Bag:
@@ -207,20 +207,16 @@ def _record(op: int, header: Any, body: bytes, conns: dict, scanned: dict) -> No
 
 
 def _scanned_bag(path: Path, conns: dict, scanned: dict, reason: str, parsed: int | None, total: int) -> Bag | None:
+    """The :class:`Bag` of a scan, without topics that kept no message; None when nothing is left."""
     conns = {k: c for k, c in conns.items() if scanned.get(k)}
     if not conns:
         return None
-    from types import SimpleNamespace
-
-    is2 = path.suffix != ".bag"
-    defs = [] if is2 else [SimpleNamespace(msgtype=c.msgtype, msgdef=SimpleNamespace(
-        format=SimpleNamespace(name="MSG"), data=c.msgdef)) for c in conns.values()]
     try:
-        store = _store_for(defs)
+        store = _typestore(tuple(sorted({(c.msgtype, "MSG", c.msgdef) for c in conns.values() if c.msgdef})))
     except Exception:  # noqa: BLE001 - definitions cut or damaged: nothing decodable
         return None
     damage = {"reason": reason, "bytes_read": parsed, "bytes_total": total}
-    return Bag(sorted(conns.values(), key=lambda c: c.id), is2, store, scanned=scanned, damage=damage)
+    return Bag(sorted(conns.values(), key=lambda c: c.id), path.suffix != ".bag", store, scanned=scanned, damage=damage)
 
 
 def _sqlite_image(db: Path) -> tuple[bytes, int]:
