@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from io_helpers import make_dataset
+from io_helpers import DATA, make_dataset
 from io_ulog_writer import px4_topics, write_ulog
 from uavpose.app.summary import fusion_warnings
 from uavpose.errors import InputError
@@ -120,3 +120,24 @@ def _fused_all() -> SimpleNamespace:
     """The part of a RunResult that fusion_warnings reads, for a run that fused every source."""
     counts = defaultdict(lambda: SimpleNamespace(used=1, dropped=0, gated=0, unused=0, late=0))
     return SimpleNamespace(counts=counts, vo_resets=[], range_stuck_at=[], covariance_repairs=0)
+
+
+REAL_ULOG = DATA / "px4_ulog" / "ecl_log008.ulg"
+
+
+@pytest.mark.data
+@pytest.mark.skipif(not REAL_ULOG.is_file(), reason=f"real log {REAL_ULOG} absent")
+def test_real_ulog_cut_is_read_in_part_with_a_warning(tmp_path, caplog):
+    """The issue's case: a PX4 log cut short was read in part with no word (14,579 IMU samples whole)."""
+    data = REAL_ULOG.read_bytes()
+    whole = read_ulog(REAL_ULOG)
+    assert "file_truncated" not in whole.meta  # a whole log ends on a message boundary
+    p = tmp_path / "cut.ulg"
+    p.write_bytes(data[: int(len(data) * 0.4) + 1])
+    with caplog.at_level(logging.WARNING, logger="uavpose.io.ulog"):
+        ds = read_ulog(p)
+    t = ds.meta["file_truncated"]
+    assert t["bytes_total"] == int(len(data) * 0.4) + 1 > t["bytes_read"] > t["bytes_total"] - 65536
+    assert 0 < len(ds.imu) < len(whole.imu)
+    assert any(f"truncated ULog: {t['bytes_read']} of {t['bytes_total']} bytes parsed" in r.getMessage()
+               and f"{len(ds.imu)} IMU samples" in r.getMessage() for r in caplog.records)
