@@ -176,19 +176,7 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
         topics["vo"] = vo_topic
     if gt_topic is not None:
         topics["truth"] = gt_topic
-    reader = open_bag(path)
-    try:
-        chosen, s, range_limits, skipped = _read_opened(reader, path, topics, image_dir)
-    except InputError:
-        raise
-    except Exception as e:  # noqa: BLE001 - a bag that fails part way: scanned, else an error
-        if reader.damage is not None:
-            raise InputError(f"{path}: cannot read the bag ({type(e).__name__}: {_first_line(e)})") from e
-        reader.close()
-        reader = open_bag(path, failed=e)
-        chosen, s, range_limits, skipped = _read_opened(reader, path, topics, image_dir)
-    finally:
-        reader.close()
+    reader, (chosen, s, range_limits, skipped) = _read_or_scan(path, topics, image_dir)
     if calib is None:
         calib = Calibration(**({"range_min_m": range_limits[0], "range_max_m": range_limits[1]} if range_limits else {}))
     meta = {"source": str(path), "format": "rosbag", "topics": chosen, "simulated": False}
@@ -198,6 +186,29 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
         meta |= {"file_corrupt": True, "file_truncated": reader.damage}
         _warn_damaged(path, reader.damage, s.reports)
     return build_dataset(s, calib, path.stem if path.suffix == ".bag" else path.name, meta, source=str(path))
+
+
+def _read_or_scan(path: Path, topics: dict, image_dir: Any) -> tuple[Any, tuple]:
+    """(the closed bag, (topics chosen, streams, range limits, images skipped)); a bag that opens
+    but fails part way is read again by a scan (:mod:`uavpose.io.rosbag_open`)."""
+    reader = open_bag(path)
+    try:
+        try:
+            return reader, _read_opened(reader, path, topics, image_dir)
+        except InputError:
+            raise
+        except Exception as e:  # noqa: BLE001 - rosbags raises many kinds part way through a damaged bag
+            if reader.damage is not None:
+                raise
+            reader.close()
+            reader = open_bag(path, failed=e)
+            return reader, _read_opened(reader, path, topics, image_dir)
+    except InputError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a bag that fails while reading
+        raise InputError(f"{path}: cannot read the bag ({type(e).__name__}: {_first_line(e)})") from e
+    finally:
+        reader.close()
 
 
 def _read_opened(reader: Any, path: Path, topics: dict, image_dir: Any) -> tuple:
