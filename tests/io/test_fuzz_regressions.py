@@ -72,3 +72,12 @@ def test_bag_failing_part_way_with_nothing_to_scan_is_an_error(tmp_path):
     path.write_bytes(mutate(path.read_bytes(), "flip", 504))
     with pytest.raises(InputError, match=r"bag1\.bag: not a readable ROS bag \(ReaderError: Got only"):
         read_bag(path)
+
+
+@pytest.mark.parametrize("kind, seed, topic", [("flip", 1190, "/imu0"), ("flips", 28337, "/vo0/pose")])
+def test_bag_topic_with_no_decodable_message_is_an_error_naming_it(tmp_path, kind, seed, topic):
+    """Was: 'ValueError: cannot reshape array of size 0' when no message of a topic decoded."""
+    path = write_bag(make_dataset(seed=3, n_imu=80), tmp_path / "bag1.bag", version=1)
+    path.write_bytes(mutate(path.read_bytes(), kind, seed))
+    with pytest.raises(InputError, match=rf"bag1\.bag topic {topic}: (\d+) of \1 rows unusable"):
+        read_bag(path)

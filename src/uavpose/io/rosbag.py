@@ -160,7 +160,7 @@ def _collect(reader: Any, conn: Any, decode: Callable, width: int, source: str, 
         lines.append(k)
         extras.append(extra)
         rec[len(extras) - 1] = int(rec_ns)
-    arr = np.array(vals, dtype=float).reshape(len(vals), -1)
+    arr = np.array(vals, dtype=float) if vals else np.zeros((0, width + 1))  # none decoded: finish says so
     tab = Table(Path(source), [], [], [], np.array(t_ns, np.int64), arr, np.array(lines, np.int64), rep)
     tab = finish(tab, source.split(" topic ")[-1])
     return tab, extras, rec
