@@ -5,16 +5,14 @@ from __future__ import annotations
 
 import logging
 import shutil
-from collections import defaultdict
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from io_helpers import DATA, make_dataset
 from io_ulog_writer import px4_topics, write_ulog
-from uavpose.app.summary import fusion_warnings
+from uavpose.app.summary import damaged_file_warnings
 from uavpose.errors import InputError
 from uavpose.io.rosbag import read_bag
 from uavpose.io.rosbag_write import write_bag
@@ -104,7 +102,8 @@ def test_bag_cut_short_is_read_in_part_with_a_warning(tmp_path, caplog, version)
         assert f"imu {len(ds.imu)}" in said[0]
         assert 0 < len(ds.imu) <= N_IMU and (f > 0.9 or len(ds.imu) < N_IMU)  # the last 3 %: the index
         assert np.all(np.diff(ds.imu.t_s) > 0)
-        assert any(f"{path}: truncated or corrupt file" in w for w in fusion_warnings(ds, _fused_all()))
+        assert damaged_file_warnings(ds) == [f"{path}: truncated or corrupt file ({t['reason']}; {t['bytes_read']} of "
+                                             f"{t['bytes_total']} bytes parsed), only what parsed was used"]
         imu.append(len(ds.imu))
     assert imu == sorted(imu) and imu[-1] > imu[0]
 
@@ -114,12 +113,6 @@ def test_bag_cut_before_any_message_is_an_error(tmp_path, version):
     path, _, _ = _cut_bag(tmp_path, version, 0.02)
     with pytest.raises(InputError, match="not a readable ROS bag"):
         read_bag(path)
-
-
-def _fused_all() -> SimpleNamespace:
-    """The part of a RunResult that fusion_warnings reads, for a run that fused every source."""
-    counts = defaultdict(lambda: SimpleNamespace(used=1, dropped=0, gated=0, unused=0, late=0))
-    return SimpleNamespace(counts=counts, vo_resets=[], range_stuck_at=[], covariance_repairs=0)
 
 
 REAL_ULOG = DATA / "px4_ulog" / "ecl_log008.ulg"

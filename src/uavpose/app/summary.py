@@ -89,14 +89,7 @@ def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
                    "semi-definite): the filter's sigmas may be too small there")
     if c["imu"].dropped:
         out.append(f"imu: {c['imu'].dropped} sample(s) beyond the sensor's range skipped")
-    cut = ds.meta.get("file_truncated")
-    if cut:
-        got = f"{cut['bytes_read']} of {cut['bytes_total']} bytes parsed" if cut.get("bytes_read") is not None else \
-            f"file of {cut['bytes_total']} bytes"
-        out.append(f"{ds.meta.get('source', 'input')}: truncated or corrupt file ({cut['reason']}; {got}), "
-                   f"only what parsed was used")
-    elif ds.meta.get("file_corrupt"):
-        out.append(f"{ds.meta.get('source', 'input')}: corrupt file, only what parsed was used")
+    out += damaged_file_warnings(ds)
     return out
 
 
@@ -123,3 +116,15 @@ def run_summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_sou
 
 
 __all__ = ["alignment_summary", "fusion_warnings", "run_summary", "scale_summary", "stream_summary"]
+
+
+def damaged_file_warnings(ds: Dataset) -> list[str]:
+    """The reader's word on a damaged input: truncated (with the bytes parsed) or corrupt."""
+    source, cut = ds.meta.get("source", "input"), ds.meta.get("file_truncated")
+    if cut:
+        got = (f"{cut['bytes_read']} of {cut['bytes_total']} bytes parsed" if cut.get("bytes_read") is not None
+               else f"file of {cut['bytes_total']} bytes")
+        return [f"{source}: truncated or corrupt file ({cut['reason']}; {got}), only what parsed was used"]
+    if ds.meta.get("file_corrupt"):
+        return [f"{source}: corrupt file, only what parsed was used"]
+    return []
