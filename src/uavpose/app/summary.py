@@ -98,8 +98,7 @@ def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
         out.append(f"alignment: no static window, aligned in motion on [{w.t_start_s:.2f}, {w.t_end_s:.2f}] s (the "
                    "steadiest accelerometer norm): roll and pitch within a few degrees, the gyro bias unknown at start")
     out += clipped_axes(ds)
-    if ds.meta.get("file_corrupt"):
-        out.append(f"{ds.meta.get('source', 'input')}: corrupt file, only what parsed was used")
+    out += damaged_file_warnings(ds)
     return out
 
 
@@ -126,3 +125,15 @@ def run_summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_sou
 
 
 __all__ = ["alignment_summary", "fusion_warnings", "run_summary", "scale_summary", "stream_summary"]
+
+
+def damaged_file_warnings(ds: Dataset) -> list[str]:
+    """The reader's word on a damaged input: truncated (with the bytes parsed) or corrupt."""
+    source, cut = ds.meta.get("source", "input"), ds.meta.get("file_truncated")
+    if cut:
+        got = (f"{cut['bytes_read']} of {cut['bytes_total']} bytes parsed" if cut.get("bytes_read") is not None
+               else f"file of {cut['bytes_total']} bytes")
+        return [f"{source}: truncated or corrupt file ({cut['reason']}; {got}), only what parsed was used"]
+    if ds.meta.get("file_corrupt"):
+        return [f"{source}: corrupt file, only what parsed was used"]
+    return []
