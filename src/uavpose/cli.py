@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import signal
 import sys
 import threading
@@ -25,8 +26,12 @@ def _seed(text: str) -> int:
     return value
 
 
+MAX_SEEDS = 10_000  # seeds in one demo call (about a day of runs): more is a typing mistake, not a study
+
+
 def _seeds(args: argparse.Namespace) -> list[int]:
-    if args.seeds:
+    """The seeds of ``--seed`` or ``--seeds A-B``."""
+    if args.seeds is not None:
         try:
             a, _, b = args.seeds.partition("-")
             lo, hi = _seed(a), _seed(b or a)
@@ -34,8 +39,33 @@ def _seeds(args: argparse.Namespace) -> list[int]:
             raise UavposeError(f"--seeds: expected A-B (e.g. 0-9), got {args.seeds!r}") from None
         if hi < lo:
             raise UavposeError(f"--seeds: {args.seeds!r} is empty")
+        if hi - lo >= MAX_SEEDS:
+            raise UavposeError(f"--seeds: {args.seeds!r} is {hi - lo + 1} seeds; at most {MAX_SEEDS} in one call")
         return list(range(lo, hi + 1))
     return [args.seed]
+
+
+def _finite(flag: str, value: float, positive: bool = False) -> float:
+    """``value`` of ``flag``, refused unless finite (and > 0 with ``positive``)."""
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise UavposeError(f"{flag}: expected a finite number{' > 0' if positive else ''}, got {value}")
+    return value
+
+
+def _output_file(flag: str, path: str, inputs: list[str]) -> Path:
+    """An output file ``path``, refused before any work when it is empty, an input, a folder, or
+    its folder is missing or not writable."""
+    p = Path(path)
+    if not path:
+        raise UavposeError(f"{flag}: an empty path")
+    if any(os.path.realpath(p) == os.path.realpath(i) for i in inputs):
+        raise UavposeError(f"{flag} {path}: is an input; choose another file")
+    if p.is_dir():
+        raise UavposeError(f"{flag} {path}: is a folder, not a file")
+    folder = p.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise UavposeError(f"{flag} {path}: {folder} is not a writable folder")
+    return p
 
 
 def _progress(total: int, unit: str):
@@ -50,7 +80,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .eval.table2 import format_table2
 
     seeds = _seeds(args)
-    out = Path(args.out) if args.out else None
+    if args.out == "":
+        raise UavposeError("--out: an empty path")
+    out = Path(args.out) if args.out is not None else None
     if args.vo_frontend and args.slow_error == "map":
         raise ConfigError("demo: --slow-error map is a VO emulator setting; it does not go with --vo-frontend")
     cfg = frontend_demo_config() if args.vo_frontend else map_demo_config() if args.slow_error == "map" else DemoConfig()
@@ -94,8 +126,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .sim.scenarios import simulate
+    from .io.output_folder import check_output_path
+    from .sim.scenarios import default_config, simulate
 
+    default_config(args.scenario)  # an unknown scenario, and --out, refused before the simulation
+    check_output_path(args.out, (), args.overwrite)
     ds = simulate(args.scenario, args.seed)
     if args.images:
         from .sim.frontend_loop import write_asl_with_images
@@ -142,6 +177,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     if args.labels and len(args.labels) != len(args.est):
         raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
+    _finite("--max-gap", args.max_gap, positive=True)
+    _finite("--offset", args.offset)
+    if args.json is not None:
+        _output_file("--json", args.json, [*args.est, args.gt] + ([args.camera] if args.camera else []))
     T_BC = None if args.camera is None else read_camera_extrinsic(args.camera)
     result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
                      T_BC=T_BC)
@@ -351,8 +390,10 @@ def _add_report(sub) -> None:
     r.set_defaults(func=cmd_report)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
+def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The parser of every subcommand; ``parser_class`` (an ArgumentParser subclass, the
+    subcommands' too) lets a test read the options off as they are added."""
+    p = parser_class(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
     p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
     sub = p.add_subparsers(dest="command", required=True)
     for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_export_reference, _add_report):

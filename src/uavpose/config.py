@@ -234,6 +234,11 @@ class Config:
     vision: VisionConfig = field(default_factory=VisionConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
+    def __post_init__(self) -> None:
+        # The filter's IMU noise, checked here and not in ImuConfig: a recording without noise
+        # figures carries an ImuConfig of NaN (io.asl_write), never used as the filter's.
+        _check(self.imu, "imu", positive=tuple(f.name for f in dataclasses.fields(ImuConfig)))
+
 
 # ---------------------------------------------------------------- generic (de)serialisation
 

@@ -36,6 +36,7 @@ Conventions (documented here once):
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -166,6 +167,15 @@ def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config,
     return cfg, source, rate
 
 
+def check_align_window(align_window: tuple[float, float] | None) -> None:
+    """What ``--align-window T0 T1`` must be before the recording is read: finite, 0 <= T0 < T1."""
+    if align_window is None:
+        return
+    t0, t1 = (float(v) for v in align_window)
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0.0 <= t0 < t1):
+        raise InputError(f"--align-window: need finite 0 <= T0 < T1 (seconds since the first IMU stamp), got {t0} {t1}")
+
+
 def static_window(ds: Dataset, cfg: Config, align_window: tuple[float, float] | None) -> StaticWindow:
     """``--align-window`` (seconds since the first IMU stamp) on the dataset clock, or detected."""
     if align_window is None:
@@ -216,6 +226,9 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     ``declination_deg``: the magnetic declination to apply; None finds one (:mod:`uavpose.app.declination`).
     """
     inputs = (input_path, vo, gt, range_path, config_path, calib_path)
+    if config_path is not None:
+        load_yaml(Config, config_path)  # a config that cannot work is refused before the recording is read
+    check_align_window(align_window)
     with output_folder(out_dir, inputs, overwrite) as tmp:
         summary, write = _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format,
                                          calib_path, replay, vo_frontend, announce, declination_deg)

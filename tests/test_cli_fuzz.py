@@ -1,0 +1,515 @@
+"""Fuzz every subcommand and every option of ``uavpose`` (issue 20, items 2, 6, 7).
+
+argv is drawn from each subcommand's own options, read off the parser as ``uavpose.cli`` builds
+it (a new option is fuzzed without a change here): values valid and not (negative, zero, huge,
+nan/inf, non-numeric, empty), paths that do not exist, are a file where a folder is expected, lie
+under a file, inside or above an input, and config YAML files with random keys and values.
+``uavpose.cli.main`` runs in-process. The property of every case:
+
+- exit status 0, 1 (exactly one line on stderr, ``uavpose: error: ...``, no traceback) or 2
+  (argparse's usage error); no exception escapes; no case runs past its time limit;
+- nothing is written outside the case's folder, no input file changes, and a refused or stopped
+  command leaves no temporary folder or lock behind.
+
+The heavy work (simulate, fuse, VO, draw) is replaced by a stub that records the case got there:
+a case either fails in the checks or reaches the work having passed every one of them, and then
+the options must be valid by an oracle of their own (:mod:`cli_fuzz_oracle` below). The quick
+tier runs a few hundred cases; the slow tier 10,000 with a fixed seed and no database, and
+prints the counts the issue's closing note quotes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import hashlib
+import io
+import itertools
+import os
+import shutil
+import signal
+import tempfile
+import time
+from collections import Counter
+from contextlib import redirect_stderr, redirect_stdout
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, seed, settings
+from hypothesis import strategies as st
+
+import uavpose.app.augment
+import uavpose.app.demo
+import uavpose.app.run
+import uavpose.eval.compare
+import uavpose.eval.report
+import uavpose.sim.scenarios
+import uavpose.vo.images
+import uavpose.vo.run
+from test_cli_fuzz_oracle import NO_CONFIG, ConfigCase, config_cases, oracle_problems
+from uavpose import cli
+from uavpose.dataset import Calibration, CameraModel, Dataset, ImuStream, RangeStream, Truth, VoStream
+from uavpose.io import write_asl
+from uavpose.io.png import encode_png_gray
+
+CASE_SECONDS = 20.0  # the hard guard (SIGALRM); hypothesis's deadline is the softer one below
+DEADLINE_MS = 10_000
+SLOW_CASES = 10_000
+
+# The work each subcommand does once its checks passed: (module, attribute) replaced by a stub.
+WORK = [(uavpose.app.demo, "simulate"), (uavpose.sim.scenarios, "simulate"), (uavpose.vo.run, "run_vo"),
+        (uavpose.app.run, "run_pipeline"), (uavpose.vo.images, "vo_from_images"),
+        (uavpose.app.augment, "augmented_dataset"), (uavpose.eval.report, "build_context"),
+        (uavpose.eval.compare, "associate_trajectories")]
+
+
+CASE_NUMBERS = itertools.count()
+
+
+class ReachedWork(BaseException):
+    """Raised by a stub of the work: every check before it passed."""
+
+
+class Hang(BaseException):
+    """Raised by SIGALRM: the case ran past CASE_SECONDS."""
+
+
+# ---------------------------------------------------------------- the parser, read off
+
+
+class RecordingParser(argparse.ArgumentParser):
+    """An ArgumentParser that keeps what is added to it (public argparse only): its actions,
+    those of its mutually exclusive groups, and its subparsers."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        self.recorded: list[argparse.Action] = []
+        self.exclusive: list[list[argparse.Action]] = []
+        self.commands: dict[str, RecordingParser] = {}
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs) -> argparse.Action:
+        action = super().add_argument(*args, **kwargs)
+        self.recorded.append(action)
+        return action
+
+    def add_mutually_exclusive_group(self, **kwargs):
+        group = super().add_mutually_exclusive_group(**kwargs)
+        members: list[argparse.Action] = []
+        self.exclusive.append(members)
+        add = group.add_argument
+
+        def add_and_record(*a, **kw):
+            action = add(*a, **kw)
+            self.recorded.append(action)
+            members.append(action)
+            return action
+
+        group.add_argument = add_and_record
+        return group
+
+    def add_subparsers(self, **kwargs):
+        action = super().add_subparsers(**kwargs)
+        self.commands = action.choices
+        return action
+
+
+def _read_parser() -> tuple[list[argparse.Action], dict[str, list[argparse.Action]], dict]:
+    top = cli.build_parser(RecordingParser)
+    return (top.recorded, {name: p.recorded for name, p in top.commands.items()},
+            {name: p.exclusive for name, p in top.commands.items()})
+
+
+TOP_ACTIONS, COMMAND_ACTIONS, RECORDED_GROUPS = _read_parser()
+
+
+def command_actions() -> tuple[list[argparse.Action], dict[str, list[argparse.Action]]]:
+    """The top-level options and each subcommand's actions, as ``cli.build_parser`` adds them."""
+    return TOP_ACTIONS, COMMAND_ACTIONS
+
+
+# ---------------------------------------------------------------- the inputs
+
+
+def _recording(path: Path) -> None:
+    """A still 2.5 s recording with a camera, range, VO and ground truth (every stream `run`
+    takes), without the marker of a folder uavpose wrote: no case may replace it."""
+    n = 500
+    t = np.arange(n) / 200.0
+    rng = np.random.default_rng(0)
+    imu = ImuStream(t, 1e-4 * rng.standard_normal((n, 3)),
+                    np.tile([0.0, 0.0, 9.81], (n, 1)) + 1e-3 * rng.standard_normal((n, 3)))
+    tv = np.arange(0.0, 2.5, 0.5)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (len(tv), 1))
+    cam = CameraModel(32, 24, 30.0, 30.0, 16.0, 12.0, "radtan", (0.0, 0.0, 0.0, 0.0))
+    ds = Dataset(imu=imu, calib=Calibration(camera=cam), t0_ns=10**18, range=RangeStream(tv, np.full(len(tv), 1.0)),
+                 vo=VoStream(tv, np.zeros((len(tv), 3)), q), truth=Truth(tv, np.zeros((len(tv), 3)), q))
+    write_asl(ds, path)
+    (path / ".uavpose-output").unlink()
+
+
+def build_inputs(root: Path) -> Path:
+    """Every input a case may name, under ``root/inputs`` (never written by a case)."""
+    inp = root / "inputs"
+    _recording(inp / "rec")
+    frames = inp / "frames"
+    frames.mkdir()
+    img = (np.arange(32 * 24).reshape(24, 32) % 251).astype(np.uint8)
+    for i in range(3):
+        (frames / f"{10**18 + i * 40_000_000}.png").write_bytes(encode_png_gray(img))
+    tum = "".join(f"{10**9 + 0.2 * i:.1f} {np.cos(0.3 * i):.6f} {np.sin(0.3 * i):.6f} {0.01 * i} 0 0 0 1\n"
+                  for i in range(30))
+    (inp / "traj.tum").write_text(tum)
+    (inp / "times.txt").write_text("".join(f"{0.04 * i}\n" for i in range(3)))
+    (inp / "calib.txt").write_text("P0: 30 0 16 0 0 30 12 0 0 0 1 0\n")
+    (inp / "plain.txt").write_text("not a recording\n")
+    (inp / "binary.bin").write_bytes(bytes(range(256)))
+    (inp / "empty.txt").write_bytes(b"")
+    (inp / "good.yaml").write_text("vision:\n  sigma_p_m: 0.5\n")
+    return inp
+
+
+def signature(folder: Path) -> dict[str, tuple]:
+    """Every entry under ``folder`` with its size, mtime, inode and mode: any write changes it."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(folder):
+        for name in dirnames + filenames:
+            st_ = os.lstat(os.path.join(dirpath, name))
+            out[os.path.relpath(os.path.join(dirpath, name), folder)] = (st_.st_size, st_.st_mtime_ns, st_.st_ino, st_.st_mode)
+    return out
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """Every entry under ``folder``: a file's sha256, a folder as 'dir'."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(folder):
+        for d in dirnames:
+            out[os.path.relpath(os.path.join(dirpath, d), folder)] = "dir"
+        for f in filenames:
+            p = os.path.join(dirpath, f)
+            out[os.path.relpath(p, folder)] = hashlib.sha256(Path(p).read_bytes()).hexdigest()
+    return out
+
+
+# ---------------------------------------------------------------- values
+
+
+NUMBERS = ["0", "-1", "1", "0.5", "2", "3", "1e308", "1e309", "-1e-320", "nan", "inf", "-inf", "NaN", "Infinity",
+           "1e3", "abc", "", " ", "0x10", "1_0", "--", "1,5", "٣"]
+INPUT_PATHS = ["inputs/rec", "inputs/rec/mav0", "inputs/rec/mav0/imu0/data.csv", "inputs/rec/mav0/range0",
+               "inputs/rec/mav0/range0/data.csv", "inputs/rec/mav0/cam0/sensor.yaml", "inputs/frames",
+               "inputs/frames/1000000000000000000.png", "inputs/traj.tum", "inputs/times.txt", "inputs/calib.txt",
+               "inputs/plain.txt", "inputs/binary.bin", "inputs/empty.txt", "inputs", "inputs/good.yaml",
+               "inputs/plain.txt/under", "inputs/rec/mav0/imu0"]  # each one refused as an --out
+CASE_PATHS = ["out", "new/deeper/out", ".", "", "..", "case.yaml", "stranger", "ours", "afile", "afile/out",
+              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "~nobody/out", "sp ace/out", "caf\udce9/out",
+              "@/out", "@/stranger/out", "result.json", "ours/result.json", "emptydir"]  # "@": the work folder, absolute
+TEXT = ["", " ", "-", "--", "x", "paper-outdoor", "short-flight", "0-9", "\t", "é", "\udcff", "a" * 500]
+
+
+def path_values() -> st.SearchStrategy[str]:
+    """Paths relative to the case's work folder (cwd): inputs, case paths, absolute ones."""
+    inputs = st.sampled_from(INPUT_PATHS).map(lambda p: "../../../" + p)
+    return st.one_of(inputs, st.sampled_from(CASE_PATHS), st.sampled_from(TEXT))
+
+
+def number_values() -> st.SearchStrategy[str]:
+    finite = st.floats(allow_nan=False, allow_infinity=False).map(repr)
+    return st.one_of(st.sampled_from(NUMBERS), finite, st.integers(-10**6, 10**6).map(str),
+                     st.floats(0.0, 10.0).map(lambda v: f"{v:.3g}"))
+
+
+def seed_values() -> st.SearchStrategy[str]:
+    bad = st.integers(-5, -1).map(str) | st.sampled_from(["-0", "+3", " 4", "1e3", "2**70", "9" * 30, "9" * 5000, "",
+                                                           "x", "nan"])
+    return mostly(st.integers(0, 10**6).map(str), bad, 5)
+
+
+def seeds_values() -> st.SearchStrategy[str]:
+    n = st.one_of(st.integers(-3, 30).map(str), st.sampled_from(["", "x", "9" * 25, "-"]))
+    return st.one_of(st.tuples(n, n).map("-".join), n, st.sampled_from(["0--1", "1-2-3", "3-1"]))
+
+
+IN = "../../../inputs/"
+CONFIG_NAME = "case.yaml"  # the case's config file, written into its work folder
+# Values that pass an option's own checks, by dest (and command): drawn half the time, so that
+# many cases get through to the work. An option not named here gets the generic values alone.
+GOOD = {"input": {"run": [IN + "rec"], "augment": [IN + "rec"], "vo": [IN + "frames"]},
+        "est": [IN + "traj.tum"], "gt": [IN + "traj.tum"], "vo": [IN + "traj.tum"], "range": [IN + "rec/mav0/range0"],
+        "calib": [IN + "rec"], "camera": {"vo": [IN + "rec/mav0/cam0/sensor.yaml", IN + "calib.txt"], "eval": [IN + "rec"]},
+        "times": [IN + "times.txt"], "out": ["out", "@/out", "new/deeper/out"], "json": ["result.json"],
+        "run_dir": ["ours"], "scenario": ["short-flight", "paper-outdoor"], "labels": ["a"],
+        "align_window": ["0", "2", "0.5", "1.5"], "max_gap": ["0.01", "0.1"], "offset": ["0", "0.05"],
+        "intrinsics": ["30", "30", "16", "12"]}
+# Values of an option by its dest (strings, paths and numbers otherwise chosen by its form).
+BY_DEST = {"seed": seed_values, "seeds": seeds_values, "scenario": lambda: st.sampled_from(TEXT),
+           "labels": lambda: st.sampled_from(TEXT)}
+
+
+def mostly(usual: st.SearchStrategy, other: st.SearchStrategy, one_in: int = 3) -> st.SearchStrategy:
+    """``other`` one time in ``one_in``, else ``usual``."""
+    return st.one_of(*[usual] * (one_in - 1), other)
+
+
+@functools.cache
+def rarely(one_in: int) -> st.SearchStrategy[bool]:
+    """True one time in ``one_in``."""
+    return st.sampled_from([False] * (one_in - 1) + [True])
+
+
+def generic_values(action: argparse.Action) -> st.SearchStrategy[str]:
+    if action.dest in BY_DEST:
+        return BY_DEST[action.dest]()
+    if action.choices:
+        return mostly(st.sampled_from(sorted(map(str, action.choices))), st.sampled_from(TEXT))
+    if action.type is float:
+        return number_values()
+    return path_values()
+
+
+def values_for(command: str, action: argparse.Action) -> st.SearchStrategy[str]:
+    """One value of ``action``: a good one (GOOD) two times in three, else its choices (and
+    others), a number, or a path or text."""
+    good = GOOD.get(action.dest)
+    good = good.get(command) if isinstance(good, dict) else good
+    generic = generic_values(action)
+    return mostly(st.sampled_from(good), generic) if good else generic
+
+
+@functools.cache
+def action_argv(command: str, action: argparse.Action) -> st.SearchStrategy[list[str]]:
+    """The words of ``action`` on the command line (its option string, if any, and its values);
+    one time in ten a value too few or too many. Built once per action (hypothesis builds fast
+    what it has built before)."""
+    if action.nargs == 0:
+        return st.just([action.option_strings[-1]])
+    one = values_for(command, action)
+    if action.dest == "config":
+        one = st.one_of(st.just(CONFIG_NAME), one)
+    if isinstance(action.nargs, int):
+        n = action.nargs
+        words = mostly(st.lists(one, min_size=n, max_size=n), st.lists(one, min_size=n - 1, max_size=n + 1), 10)
+    elif action.nargs in ("+", "*"):
+        words = st.lists(one, min_size=0 if action.nargs == "*" else 1, max_size=9)
+    else:
+        words = st.lists(one, min_size=1, max_size=1)
+    flag = st.sampled_from(action.option_strings) if action.option_strings else st.just(None)
+    return st.tuples(flag, words).map(lambda fw: ([fw[0]] if fw[0] else []) + fw[1])
+
+
+@dataclass
+class Case:
+    command: str
+    argv: list[str]
+    config: ConfigCase
+
+
+@functools.cache
+def permutations(n: int) -> st.SearchStrategy[list[int]]:
+    return st.permutations(range(n))
+
+
+@st.composite
+def cli_cases(draw) -> Case:
+    """A command and its argv: each option present or not, in any order, seldom two of a
+    mutually exclusive group; now and then a flag that does not exist, ``-h``, no positionals."""
+    top, commands = command_actions()
+    name = draw(st.sampled_from(sorted(commands)))
+    config = draw(config_cases()) if any(a.dest == "config" for a in commands[name]) else NO_CONFIG
+    picked = [a for a in commands[name] if a.option_strings and a.dest != "help"
+              and ((not draw(rarely(20))) if a.required else draw(st.booleans()))]
+    for group in RECORDED_GROUPS.get(name, []):
+        if sum(a in picked for a in group) > 1 and not draw(rarely(5)):
+            picked = [a for a in picked if a not in group[1:]]
+    words = [draw(action_argv(name, a)) for a in picked]
+    words = [words[i] for i in draw(permutations(len(words)))]
+    if draw(rarely(50)):
+        words.append([draw(st.sampled_from(["--bogus", "-h", "--help", "-x"]))])
+    positionals = [] if draw(rarely(30)) else [a for a in commands[name] if not a.option_strings]
+    argv = [w for a in positionals for w in draw(action_argv(name, a))]
+    pre = [a.option_strings[-1] for a in top if a.nargs == 0 and a.dest != "help" and draw(st.booleans())]
+    return Case(name, pre + [name] + argv + [w for ws in words for w in ws], config)
+
+
+# ---------------------------------------------------------------- one case
+
+
+@dataclass
+class Tally:
+    """What the cases did: outcome counts, and the problems found (argv and what was wrong)."""
+
+    outcomes: Counter = field(default_factory=Counter)
+    problems: list = field(default_factory=list)
+    slowest_s: float = 0.0
+    body_s: float = 0.0
+
+
+def _alarm(_signum, _frame) -> None:
+    raise Hang()
+
+
+def _prepare(case_dir: Path, case: Case) -> Path:
+    """The case's folder: ``work`` (the cwd) holding a foreign folder, one of uavpose's, a file
+    and the config; returns ``work``."""
+    work = case_dir / "work"
+    (work / "stranger").mkdir(parents=True)
+    (work / "stranger/a.txt").write_text("mine")
+    (work / "ours").mkdir()
+    (work / "ours" / ".uavpose-output").write_text("written by uavpose\n")
+    (work / "ours/old.txt").write_text("an earlier result")
+    (work / "afile").write_text("a file")
+    (work / "emptydir").mkdir()
+    (work / CONFIG_NAME).write_bytes(case.config.data)
+    return work
+
+
+def _call_main(argv: list[str]) -> tuple[str, str, str]:
+    """(outcome, stdout, stderr) of ``cli.main(argv)``: 'exit N', 'reached', 'hang' or
+    'foreign <exception>'. stdout encodes strictly as a UTF-8 terminal does, stderr with
+    backslashes as Python's own."""
+    out = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="strict")
+    err = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="backslashreplace")
+    signal.setitimer(signal.ITIMER_REAL, CASE_SECONDS)
+    try:
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                outcome = f"exit {cli.main(argv)}"
+            except SystemExit as e:
+                outcome = f"exit {e.code if isinstance(e.code, int) else 1}"
+    except ReachedWork:
+        outcome = "reached"
+    except Hang:
+        outcome = "hang"
+    except Exception as e:  # what the property forbids: an exception escaping main
+        outcome = f"foreign {type(e).__name__}: {e}"
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+    out.flush(), err.flush()
+    return outcome, out.buffer.getvalue().decode("utf-8", "replace"), err.buffer.getvalue().decode("utf-8", "replace")
+
+
+def _outcome_problems(outcome: str, stderr: str, case: Case) -> list[str]:
+    if outcome in ("exit 0", "exit 2", "reached"):
+        return []
+    if outcome != "exit 1":
+        return [outcome]
+    lines = stderr.strip().splitlines()
+    if len(lines) != 1 or not lines[0].startswith("uavpose: error: ") or "Traceback" in stderr:
+        return [f"exit 1 without one error line: {stderr[-300:]!r}"]
+    if case.config.all_default and CONFIG_NAME in lines[0] and "--config" in case.argv:
+        return [f"a config of defaults refused: {lines[0]}"]
+    return []
+
+
+def _leftovers(case_dir: Path) -> list[str]:
+    return [os.path.join(d, n) for d, dirs, files in os.walk(case_dir) for n in dirs + files if ".uavpose-" in n
+            and not n.endswith("-output")]
+
+
+def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tally) -> None:
+    """Run ``case`` in a fresh folder under ``root/cases`` and record its outcome and problems."""
+    case_dir = root / "cases" / f"case{next(CASE_NUMBERS)}"
+    work = _prepare(case_dir, case)
+    kept = {k: v for k, v in snapshot(work).items() if not k.startswith("ours")}
+    argv = [a.replace("@/", f"{work}/") for a in case.argv]
+    cwd = os.getcwd()
+    os.chdir(work)
+    try:
+        t = time.perf_counter()
+        outcome, _, stderr = _call_main(argv)
+        if os.environ.get("FUZZ_DEBUG"):
+            print("CASE", case.command, outcome, f"{time.perf_counter() - t:.4f}", stderr.strip().splitlines()[-1:] if stderr.strip() else "")
+        tally.slowest_s = max(tally.slowest_s, time.perf_counter() - t)
+        problems = _outcome_problems(outcome, stderr, case)
+        if outcome == "reached":
+            ns = cli.build_parser().parse_args(argv)
+            problems += oracle_problems(case.command, ns, case.config, work)
+    finally:
+        os.chdir(cwd)
+    after = snapshot(work)
+    problems += [f"changed or removed: {k}" for k, v in kept.items() if after.get(k) != v]
+    problems += [f"left behind: {p}" for p in _leftovers(case_dir)]
+    if signature(root / "inputs") != inputs_before:
+        problems.append("an input changed")
+        raise AssertionError(f"{argv}: an input changed")  # the inputs of later cases are no longer known
+    problems += [f"written outside the case: {p.name}" for p in root.iterdir() if p.name not in ("inputs", "cases")]
+    problems += [f"written outside the case: cases/{p.name}" for p in (root / "cases").iterdir() if p != case_dir]
+    shutil.rmtree(case_dir)
+    tally.outcomes[outcome if not outcome.startswith("foreign") else "foreign"] += 1
+    tally.problems += [(argv, p) for p in problems]
+
+
+# ---------------------------------------------------------------- the two tiers
+
+
+@pytest.fixture()
+def workspace(tmp_path, monkeypatch):
+    """The inputs, the work replaced by stubs, SIGALRM and SIGTERM as they were afterwards. On a
+    RAM disk when there is one: a case makes and removes a few folders, 25 times faster there."""
+    shm = Path("/dev/shm")
+    root = Path(tempfile.mkdtemp(prefix="uavpose-cli-fuzz-", dir=shm)) if os.access(shm, os.W_OK) else tmp_path
+    def reached(*_args, **_kwargs):
+        raise ReachedWork()
+
+    for module, name in WORK:
+        monkeypatch.setattr(module, name, reached)
+    parser = cli.build_parser()  # argparse parses statelessly: one parser serves every case
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    build_inputs(root)
+    (root / "cases").mkdir()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGALRM, signal.SIGTERM)}
+    signal.signal(signal.SIGALRM, _alarm)
+    try:
+        yield root
+    finally:
+        for s, h in handlers.items():
+            signal.signal(s, h)
+        if root != tmp_path:
+            shutil.rmtree(root)
+
+
+def fuzz(root: Path, cases: int) -> Tally:
+    """``cases`` cases (fixed seed, no database); the tally of what they did."""
+    tally = Tally()
+    hashes = snapshot(root / "inputs")
+    inputs_before = signature(root / "inputs")
+
+    @seed(20)
+    @settings(max_examples=cases, database=None, deadline=DEADLINE_MS, derandomize=False,
+              suppress_health_check=list(HealthCheck), print_blob=False)
+    @given(case=cli_cases())
+    def one(case: Case) -> None:
+        t = time.perf_counter()
+        run_case(case, root, inputs_before, tally)
+        tally.body_s += time.perf_counter() - t
+
+    one()
+    assert snapshot(root / "inputs") == hashes
+    return tally
+
+
+def _report(tally: Tally, elapsed_s: float) -> str:
+    n = sum(tally.outcomes.values())
+    shown = "\n".join(f"  {argv}: {p}" for argv, p in tally.problems[:15])
+    return (f"{n} cases in {elapsed_s:.1f} s (slowest {tally.slowest_s:.2f} s, in the cases {tally.body_s:.1f} s): {dict(sorted(tally.outcomes.items()))}; "
+            f"foreign exceptions {tally.outcomes['foreign']}, hangs {tally.outcomes['hang']}, "
+            f"problems {len(tally.problems)}\n{shown}")
+
+
+def test_cli_fuzz_quick(workspace):
+    t = time.perf_counter()
+    tally = fuzz(workspace, int(os.environ.get("FUZZ_QUICK_CASES", 150)))
+    print(_report(tally, time.perf_counter() - t))
+    assert tally.problems == [], _report(tally, time.perf_counter() - t)
+    assert tally.outcomes["reached"] > 0 and tally.outcomes["exit 1"] > 0 and tally.outcomes["exit 2"] > 0
+
+
+@pytest.mark.slow
+def test_cli_fuzz_10000_cases(workspace):
+    t = time.perf_counter()
+    tally = fuzz(workspace, SLOW_CASES)
+    print(_report(tally, time.perf_counter() - t))
+    assert sum(tally.outcomes.values()) >= SLOW_CASES
+    assert (tally.outcomes["foreign"], tally.outcomes["hang"]) == (0, 0)
+    assert tally.problems == [], _report(tally, time.perf_counter() - t)
