@@ -293,9 +293,8 @@ def action_argv(command: str, action: argparse.Action) -> st.SearchStrategy[list
     elif action.nargs in ("+", "*"):
         words = st.lists(one, min_size=0 if action.nargs == "*" else 1, max_size=9)
     else:
-        words = st.lists(one, min_size=1, max_size=1)
-    flag = st.sampled_from(action.option_strings) if action.option_strings else st.just(None)
-    return st.tuples(flag, words).map(lambda fw: ([fw[0]] if fw[0] else []) + fw[1])
+        words = one.map(lambda v: [v])
+    return words.map(lambda w: action.option_strings[-1:] + w)
 
 
 @dataclass
@@ -310,25 +309,37 @@ def permutations(n: int) -> st.SearchStrategy[list[int]]:
     return st.permutations(range(n))
 
 
+@functools.cache
+def subsets(n: int) -> st.SearchStrategy[int]:
+    return st.integers(0, 2**n - 1)
+
+
+COMMANDS = st.sampled_from(sorted(COMMAND_ACTIONS))
+ODD_FLAGS = st.sampled_from(["--bogus", "-h", "--help", "-x"])
+
+
 @st.composite
 def cli_cases(draw) -> Case:
-    """A command and its argv: each option present or not, in any order, seldom two of a
-    mutually exclusive group; now and then a flag that does not exist, ``-h``, no positionals."""
+    """A command and its argv: each option present or not (a required one seldom missing), in
+    any order, seldom two of a mutually exclusive group; now and then a flag that does not exist,
+    ``-h``, no positionals."""
     top, commands = command_actions()
-    name = draw(st.sampled_from(sorted(commands)))
+    name = draw(COMMANDS)
     config = draw(config_cases()) if any(a.dest == "config" for a in commands[name]) else NO_CONFIG
-    picked = [a for a in commands[name] if a.option_strings and a.dest != "help"
-              and ((not draw(rarely(20))) if a.required else draw(st.booleans()))]
+    options = [a for a in commands[name] if a.option_strings and a.dest != "help"]
+    present = draw(subsets(len(options)))
+    drop_required = draw(rarely(20))
+    picked = [a for i, a in enumerate(options) if (not drop_required if a.required else present >> i & 1)]
     for group in RECORDED_GROUPS.get(name, []):
         if sum(a in picked for a in group) > 1 and not draw(rarely(5)):
             picked = [a for a in picked if a not in group[1:]]
     words = [draw(action_argv(name, a)) for a in picked]
     words = [words[i] for i in draw(permutations(len(words)))]
     if draw(rarely(50)):
-        words.append([draw(st.sampled_from(["--bogus", "-h", "--help", "-x"]))])
+        words.append([draw(ODD_FLAGS)])
     positionals = [] if draw(rarely(30)) else [a for a in commands[name] if not a.option_strings]
     argv = [w for a in positionals for w in draw(action_argv(name, a))]
-    pre = [a.option_strings[-1] for a in top if a.nargs == 0 and a.dest != "help" and draw(st.booleans())]
+    pre = [a.option_strings[-1] for a in top if a.nargs == 0 and a.dest != "help" and draw(st.booleans())]  # -v
     return Case(name, pre + [name] + argv + [w for ws in words for w in ws], config)
 
 

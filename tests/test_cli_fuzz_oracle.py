@@ -19,9 +19,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavpose.config import Config
+from uavpose.config import Config, load_yaml
+from uavpose.errors import ConfigError
 
 RECORDING_SPAN_S = 2.495  # the fuzz recording's IMU span (500 samples at 200 Hz)
 MUST_BE_POSITIVE = re.compile(r"^sigma_|noise_density$|random_walk$|rate_hz$")
@@ -97,27 +99,34 @@ def _why_refused(section: str, name: str, tp: typing.Any, default: typing.Any, v
     return None
 
 
+KINDS = st.sampled_from(["tree"] * 6 + ["unknown", "not-mapping", "bad-yaml", "latin1", "empty"])
+BAD_YAML = st.sampled_from([b"a: [1, 2", b"vision: {", b"\t- x: :", b"*x"])
+NOT_MAPPING = st.sampled_from([b"- 1\n", b"3\n", b"vision: 3\n", b"vision: [1]\n"])
+FIELD_CHANGES = st.lists(st.tuples(st.sampled_from(FIELDS), st.sampled_from(MUTATIONS), st.floats(0.1, 10.0)),
+                         max_size=4, unique_by=lambda c: c[0][:2])
+UNKNOWN_SECTION = st.sampled_from(["vision", "nonsense"])
+
+
 @st.composite
 def config_cases(draw) -> ConfigCase:
     """A config file: a few fields of the estimator's config, each a default or changed; now and
     then an unknown key, a section that is not a mapping, bytes that are not YAML or not UTF-8."""
-    kind = draw(st.sampled_from(["tree"] * 6 + ["unknown", "not-mapping", "bad-yaml", "latin1", "empty"]))
+    kind = draw(KINDS)
     if kind == "empty":
         return ConfigCase(b"", None, True)
     if kind == "bad-yaml":
-        return ConfigCase(draw(st.sampled_from([b"a: [1, 2", b"vision: {", b"\t- x: :", b"*x"])), "not YAML", False)
+        return ConfigCase(draw(BAD_YAML), "not YAML", False)
     if kind == "not-mapping":
-        return ConfigCase(draw(st.sampled_from([b"- 1\n", b"3\n", b"vision: 3\n", b"vision: [1]\n"])), "not a mapping", False)
+        return ConfigCase(draw(NOT_MAPPING), "not a mapping", False)
     tree: dict = {}
     refuse, all_default = None, True
-    for section, name, tp, default in draw(st.lists(st.sampled_from(FIELDS), max_size=4, unique=True)):
-        mutation = draw(st.sampled_from(MUTATIONS))
-        value = _mutated(mutation, default, draw(st.floats(0.1, 10.0)))
+    for (section, name, tp, default), mutation, factor in draw(FIELD_CHANGES):
+        value = _mutated(mutation, default, factor)
         tree.setdefault(section, {})[name] = value
         refuse = refuse or _why_refused(section, name, tp, default, value)
         all_default = all_default and mutation == "default"
     if kind == "unknown":
-        tree.setdefault(draw(st.sampled_from(["vision", "nonsense"])), {})["no_such_key"] = 1
+        tree.setdefault(draw(UNKNOWN_SECTION), {})["no_such_key"] = 1
         refuse, all_default = refuse or "unknown key", False
     data = yaml.safe_dump(tree).encode()
     if kind == "latin1":
@@ -169,9 +178,9 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
     out = getattr(ns, "out", None)
     if out is not None:
         bad += [f"--out {out!r}: {why}" for why in _out_problems(out, work, inputs, ns.overwrite)]
-    if getattr(ns, "json", None) is not None and (not _inside(ns.json, work.parent) or os.path.isdir(ns.json)
-                                                  or any(_same(ns.json, p) for p in inputs)):
-        bad.append(f"--json {ns.json!r}: an input, a folder or outside the case")
+    if getattr(ns, "json", None) is not None and (os.path.isdir(ns.json) or not os.path.isdir(os.path.dirname(ns.json) or ".")
+                                                  or any(_inside(ns.json, Path(os.path.realpath(p))) for p in inputs)):
+        bad.append(f"--json {ns.json!r}: a folder, in no folder, or is or lies inside an input")
     window = getattr(ns, "align_window", None)
     if window is not None and not (_finite(window) and 0 <= window[0] < window[1] <= RECORDING_SPAN_S):
         bad.append(f"--align-window {window}")
@@ -191,10 +200,6 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
     return bad
 
 
-def _same(a: str, b: str) -> bool:
-    return os.path.realpath(a) == os.path.realpath(b)
-
-
 def _out_problems(out: str, work: Path, inputs: list[str], overwrite: bool) -> list[str]:
     """What is wrong with ``--out``: every path outside the case folder offered is one that must be
     refused (a file, a folder not uavpose's, under a file)."""
@@ -208,3 +213,19 @@ def _out_problems(out: str, work: Path, inputs: list[str], overwrite: bool) -> l
     if os.path.isdir(real) and os.listdir(real) and not (overwrite and os.path.isfile(os.path.join(real, MARKER))):
         return ["a folder that may not be replaced"]
     return []
+
+
+@settings(max_examples=400, database=None, deadline=None)
+@given(case=config_cases())
+def test_a_config_file_is_refused_by_name_exactly_when_the_oracle_says(case, tmp_path_factory):
+    """``load_yaml`` on a random config file: one the oracle refuses is a ConfigError naming the
+    file; a file of defaults loads; anything else loads or is a ConfigError (never another)."""
+    path = tmp_path_factory.mktemp("cfg") / "case.yaml"
+    path.write_bytes(case.data)
+    try:
+        load_yaml(Config, path)
+    except ConfigError as e:
+        assert not case.all_default, f"a file of defaults refused: {e}"
+        assert str(path) in str(e) and "\n" not in str(e)
+    else:
+        assert case.must_refuse is None, f"{case.data!r} loaded, but: {case.must_refuse}"

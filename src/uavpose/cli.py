@@ -53,13 +53,17 @@ def _finite(flag: str, value: float, positive: bool = False) -> float:
 
 
 def _output_file(flag: str, path: str, inputs: list[str]) -> Path:
-    """An output file ``path``, refused before any work when it is empty, an input, a folder, or
-    its folder is missing or not writable."""
+    """An output file ``path``, refused before any work when it is empty, an input or inside an
+    input folder, a folder, or its folder is missing or not writable."""
     p = Path(path)
     if not path:
         raise UavposeError(f"{flag}: an empty path")
-    if any(os.path.realpath(p) == os.path.realpath(i) for i in inputs):
-        raise UavposeError(f"{flag} {path}: is an input; choose another file")
+    real = Path(os.path.realpath(p))
+    for i in inputs:
+        real_in = Path(os.path.realpath(i))
+        if real == real_in or real_in in real.parents:
+            raise UavposeError(f"{flag} {path}: {'is' if real == real_in else 'lies inside'} the input {i}; "
+                               "choose a file outside the inputs")
     if p.is_dir():
         raise UavposeError(f"{flag} {path}: is a folder, not a file")
     folder = p.parent
