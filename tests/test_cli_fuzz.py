@@ -31,9 +31,10 @@ import signal
 import tempfile
 import time
 from collections import Counter
-from contextlib import redirect_stderr, redirect_stdout
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import pytest
@@ -140,11 +141,13 @@ def _recording(path: Path) -> None:
     rng = np.random.default_rng(0)
     imu = ImuStream(t, 1e-4 * rng.standard_normal((n, 3)),
                     np.tile([0.0, 0.0, 9.81], (n, 1)) + 1e-3 * rng.standard_normal((n, 3)))
-    tv = np.arange(0.0, 2.5, 0.5)
+    tv = np.linspace(0.0, t[-1], 51)
     q = np.tile([1.0, 0.0, 0.0, 0.0], (len(tv), 1))
     cam = CameraModel(32, 24, 30.0, 30.0, 16.0, 12.0, "radtan", (0.0, 0.0, 0.0, 0.0))
+    p = 1e-3 * np.column_stack([np.cos(tv), np.sin(tv), tv])  # not one point: the run's scores need a spread
     ds = Dataset(imu=imu, calib=Calibration(camera=cam), t0_ns=10**18, range=RangeStream(tv, np.full(len(tv), 1.0)),
-                 vo=VoStream(tv, np.zeros((len(tv), 3)), q), truth=Truth(tv, np.zeros((len(tv), 3)), q))
+                 vo=VoStream(tv, p, q), truth=Truth(t, 1e-3 * np.column_stack([np.cos(t), np.sin(t), t]),
+                                                    np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))))
     write_asl(ds, path)
     (path / ".uavpose-output").unlink()
 
@@ -320,14 +323,14 @@ ODD_FLAGS = st.sampled_from(["--bogus", "-h", "--help", "-x"])
 
 @st.composite
 def cli_cases(draw) -> Case:
-    """A command and its argv: each option present or not (a required one seldom missing), in
+    """A command and its argv: each option present one time in four (a required one seldom missing), in
     any order, seldom two of a mutually exclusive group; now and then a flag that does not exist,
     ``-h``, no positionals."""
     top, commands = command_actions()
     name = draw(COMMANDS)
     config = draw(config_cases()) if any(a.dest == "config" for a in commands[name]) else NO_CONFIG
     options = [a for a in commands[name] if a.option_strings and a.dest != "help"]
-    present = draw(subsets(len(options)))
+    present = draw(subsets(len(options))) & draw(subsets(len(options)))  # each one time in four
     drop_required = draw(rarely(20))
     picked = [a for i, a in enumerate(options) if (not drop_required if a.required else present >> i & 1)]
     for group in RECORDED_GROUPS.get(name, []):
@@ -361,27 +364,31 @@ def _alarm(_signum, _frame) -> None:
 
 
 def _prepare(case_dir: Path, case: Case) -> Path:
-    """The case's folder: ``work`` (the cwd) holding a foreign folder, one of uavpose's, a file
-    and the config; returns ``work``."""
+    """The case's folder: ``work`` (the cwd) holding a foreign folder, one of uavpose's (a copy of
+    ``inputs/run`` when there is one), a file and the config; returns ``work``."""
     work = case_dir / "work"
     (work / "stranger").mkdir(parents=True)
     (work / "stranger/a.txt").write_text("mine")
-    (work / "ours").mkdir()
-    (work / "ours" / ".uavpose-output").write_text("written by uavpose\n")
-    (work / "ours/old.txt").write_text("an earlier result")
+    run_folder = case_dir.parent.parent / "inputs" / "run"
+    if run_folder.is_dir():
+        shutil.copytree(run_folder, work / "ours")
+    else:
+        (work / "ours").mkdir()
+        (work / "ours" / ".uavpose-output").write_text("written by uavpose\n")
+        (work / "ours/old.txt").write_text("an earlier result")
     (work / "afile").write_text("a file")
     (work / "emptydir").mkdir()
     (work / CONFIG_NAME).write_bytes(case.config.data)
     return work
 
 
-def _call_main(argv: list[str]) -> tuple[str, str, str]:
+def _call_main(argv: list[str], limit_s: float) -> tuple[str, str, str]:
     """(outcome, stdout, stderr) of ``cli.main(argv)``: 'exit N', 'reached', 'hang' or
     'foreign <exception>'. stdout encodes strictly as a UTF-8 terminal does, stderr with
     backslashes as Python's own."""
     out = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="strict")
     err = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="backslashreplace")
-    signal.setitimer(signal.ITIMER_REAL, CASE_SECONDS)
+    signal.setitimer(signal.ITIMER_REAL, limit_s)
     try:
         with redirect_stdout(out), redirect_stderr(err):
             try:
@@ -408,8 +415,8 @@ def _outcome_problems(outcome: str, stderr: str, case: Case) -> list[str]:
     lines = stderr.strip().splitlines()
     if len(lines) != 1 or not lines[0].startswith("uavpose: error: ") or "Traceback" in stderr:
         return [f"exit 1 without one error line: {stderr[-300:]!r}"]
-    if case.config.all_default and CONFIG_NAME in lines[0] and "--config" in case.argv:
-        return [f"a config of defaults refused: {lines[0]}"]
+    if case.config.all_default and "--config" in case.argv and lines[0].startswith(f"uavpose: error: {CONFIG_NAME}"):
+        return [f"a config of defaults refused: {lines[0]}"]  # the config's own errors begin with its path
     return []
 
 
@@ -418,7 +425,8 @@ def _leftovers(case_dir: Path) -> list[str]:
             and not n.endswith("-output")]
 
 
-def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tally) -> None:
+def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tally,
+             limit_s: float = CASE_SECONDS) -> None:
     """Run ``case`` in a fresh folder under ``root/cases`` and record its outcome and problems."""
     case_dir = root / "cases" / f"case{next(CASE_NUMBERS)}"
     work = _prepare(case_dir, case)
@@ -428,7 +436,7 @@ def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tal
     os.chdir(work)
     try:
         t = time.perf_counter()
-        outcome, _, stderr = _call_main(argv)
+        outcome, _, stderr = _call_main(argv, limit_s)
         if os.environ.get("FUZZ_DEBUG"):
             print("CASE", case.command, outcome, f"{time.perf_counter() - t:.4f}", stderr.strip().splitlines()[-1:] if stderr.strip() else "")
         tally.slowest_s = max(tally.slowest_s, time.perf_counter() - t)
@@ -454,19 +462,25 @@ def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tal
 # ---------------------------------------------------------------- the two tiers
 
 
-@pytest.fixture()
-def workspace(tmp_path, monkeypatch):
-    """The inputs, the work replaced by stubs, SIGALRM and SIGTERM as they were afterwards. On a
-    RAM disk when there is one: a case makes and removes a few folders, 25 times faster there."""
+def _reached(*_args, **_kwargs):
+    raise ReachedWork()
+
+
+def stub_work(mp: pytest.MonkeyPatch) -> None:
+    """Replace the work of every subcommand (WORK) by a stub that raises ReachedWork."""
+    for module, name in WORK:
+        mp.setattr(module, name, _reached)
+    parser = cli.build_parser()  # argparse parses statelessly: one parser serves every case
+    mp.setattr(cli, "build_parser", lambda: parser)
+
+
+@contextmanager
+def fuzz_root(tmp_path: Path) -> Iterator[Path]:
+    """A folder with the inputs and ``cases/``, SIGALRM raising Hang, and SIGALRM and SIGTERM as
+    they were afterwards. On a RAM disk when there is one: a case makes and removes a few
+    folders, 25 times faster there."""
     shm = Path("/dev/shm")
     root = Path(tempfile.mkdtemp(prefix="uavpose-cli-fuzz-", dir=shm)) if os.access(shm, os.W_OK) else tmp_path
-    def reached(*_args, **_kwargs):
-        raise ReachedWork()
-
-    for module, name in WORK:
-        monkeypatch.setattr(module, name, reached)
-    parser = cli.build_parser()  # argparse parses statelessly: one parser serves every case
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
     build_inputs(root)
     (root / "cases").mkdir()
     handlers = {s: signal.getsignal(s) for s in (signal.SIGALRM, signal.SIGTERM)}
@@ -478,6 +492,14 @@ def workspace(tmp_path, monkeypatch):
             signal.signal(s, h)
         if root != tmp_path:
             shutil.rmtree(root)
+
+
+@pytest.fixture()
+def workspace(tmp_path, monkeypatch):
+    """The fuzz folder (:func:`fuzz_root`), the work replaced by stubs."""
+    stub_work(monkeypatch)
+    with fuzz_root(tmp_path) as root:
+        yield root
 
 
 def fuzz(root: Path, cases: int) -> Tally:
