@@ -241,7 +241,7 @@ CONFIG_NAME = "case.yaml"  # the case's config file, written into its work folde
 GOOD = {"input": {"run": [IN + "rec"], "augment": [IN + "rec"], "vo": [IN + "frames"]},
         "est": [IN + "traj.tum"], "gt": [IN + "traj.tum"], "vo": [IN + "traj.tum"], "range": [IN + "rec/mav0/range0"],
         "calib": [IN + "rec"], "camera": {"vo": [IN + "rec/mav0/cam0/sensor.yaml", IN + "calib.txt"], "eval": [IN + "rec"]},
-        "times": [IN + "times.txt"], "out": ["out", "@/out", "new/deeper/out"], "json": ["result.json"],
+        "times": [IN + "times.txt"], "out": ["out", "@/out", "new/deeper/out", "caf\udce9/out"], "json": ["result.json"],
         "run_dir": ["ours"], "scenario": ["short-flight", "paper-outdoor"], "labels": ["a"],
         "align_window": ["0", "2", "0.5", "1.5"], "max_gap": ["0.01", "0.1"], "offset": ["0", "0.05"],
         "intrinsics": ["30", "30", "16", "12"]}

@@ -5,6 +5,9 @@ the test if it is called, so each refusal is shown to come before it."""
 from __future__ import annotations
 
 import hashlib
+import io
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -114,3 +117,15 @@ def test_config_range_errors_name_the_file_and_type_errors_keep_their_form(tmp_p
     path.write_text("scale:\n  gamma: abc\n")
     with pytest.raises(ConfigError, match=rf"^{path}.scale.gamma: expected a number"):
         load_yaml(Config, path)
+
+
+def test_a_file_name_that_is_not_utf8_prints_as_its_bytes_not_a_traceback(tmp_path, monkeypatch):
+    """A UTF-8 terminal's stdout encodes strictly: ``wrote caf\\xe9/...`` raised UnicodeEncodeError
+    once the work was done."""
+    out = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="strict")
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "short-flight", "--out", "caf\udce9"]) == 0
+    out.flush()
+    assert b"wrote caf\xe9/mav0" in out.buffer.getvalue()
+    assert os.listdir(tmp_path) == ["caf\udce9"]
