@@ -16,10 +16,11 @@ import time
 import pytest
 from hypothesis import HealthCheck, assume, given, seed, settings
 
-from test_cli_fuzz import Case, Tally, cli_cases, fuzz_root, run_case, signature, snapshot, stub_work
+from test_cli_fuzz import Tally, fuzz_root, run_case, signature, snapshot, stub_work
+from test_cli_fuzz_cases import Case, cli_cases
 from uavpose import cli
 
-REAL_CASES = 25
+REAL_CASES = 12  # about 40 s: a real run or report draws its figures, seconds each
 REAL_LIMIT_S = 120.0  # one real case on the tiny inputs takes about a second
 
 
