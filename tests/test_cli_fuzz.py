@@ -48,7 +48,7 @@ import uavpose.sim.scenarios
 import uavpose.vo.images
 import uavpose.vo.run
 from test_cli_fuzz_cases import CONFIG_NAME, Case, cli_cases
-from test_cli_fuzz_oracle import oracle_problems
+from test_cli_fuzz_oracle import NO_CONFIG, oracle_problems
 from uavpose import cli
 from uavpose.dataset import Calibration, CameraModel, Dataset, ImuStream, RangeStream, Truth, VoStream
 from uavpose.io import write_asl
@@ -174,6 +174,7 @@ def _prepare(case_dir: Path, case: Case) -> Path:
         (work / "ours/old.txt").write_text("an earlier result")
     (work / "afile").write_text("a file")
     (work / "emptydir").mkdir()
+    (work / "locked").mkdir(mode=0o555)  # not writable (except by root, whom nothing stops)
     (work / CONFIG_NAME).write_bytes(case.config.data)
     return work
 
@@ -342,3 +343,22 @@ def test_cli_fuzz_10000_cases(workspace):
     assert sum(tally.outcomes.values()) >= SLOW_CASES
     assert (tally.outcomes["foreign"], tally.outcomes["hang"]) == (0, 0)
     assert tally.problems == [], _report(tally, time.perf_counter() - t)
+
+
+@pytest.mark.parametrize("work, expect", [(lambda *a, **k: time.sleep(60), "hang"), (lambda *a, **k: [][1], "foreign")])
+def test_the_harness_reports_a_hang_and_a_foreign_exception(workspace, monkeypatch, work, expect):
+    """The property can fail: work that hangs or raises IndexError is counted and reported."""
+    monkeypatch.setattr(uavpose.eval.report, "build_context", work)
+    tally = Tally()
+    run_case(Case("report", ["report", "ours"], NO_CONFIG), workspace, signature(workspace / "inputs"), tally, limit_s=0.5)
+    assert tally.outcomes[expect] == 1 and tally.problems[0][1].startswith(expect)
+
+
+def test_the_harness_refuses_a_write_into_the_inputs(workspace, monkeypatch):
+    """``report`` writes RUN_DIR/report.html: given an input folder, with the drawing stubbed to
+    return, it changes the inputs, and the case fails."""
+    monkeypatch.setattr(uavpose.eval.report, "build_context", lambda run_dir: {})
+    monkeypatch.setattr(uavpose.eval.report, "render_report", lambda context: "<html></html>")
+    case = Case("report", ["report", "../../../inputs/frames"], NO_CONFIG)
+    with pytest.raises(AssertionError, match="an input changed"):
+        run_case(case, workspace, signature(workspace / "inputs"), Tally())

@@ -83,7 +83,7 @@ INPUT_PATHS = ["inputs/rec", "inputs/rec/mav0", "inputs/rec/mav0/imu0/data.csv",
                "inputs/plain.txt/under", "inputs/rec/mav0/imu0"]  # each one refused as an --out
 CASE_PATHS = ["out", "new/deeper/out", ".", "", "..", "case.yaml", "stranger", "ours", "afile", "afile/out",
               "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "~nobody/out", "sp ace/out", "caf\udce9/out",
-              "@/out", "@/stranger/out", "result.json", "ours/result.json", "emptydir"]  # "@": the work folder, absolute
+              "@/out", "@/stranger/out", "result.json", "ours/result.json", "emptydir", "locked/out", "locked/r.json"]  # "@": the work folder, absolute
 TEXT = ["", " ", "-", "--", "x", "paper-outdoor", "short-flight", "0-9", "\t", "é", "\udcff", "a" * 500]
 
 

@@ -179,6 +179,7 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
     if out is not None:
         bad += [f"--out {out!r}: {why}" for why in _out_problems(out, work, inputs, ns.overwrite)]
     if getattr(ns, "json", None) is not None and (os.path.isdir(ns.json) or not os.path.isdir(os.path.dirname(ns.json) or ".")
+                                                  or not _writable(os.path.realpath(ns.json))
                                                   or any(_inside(ns.json, Path(os.path.realpath(p))) for p in inputs)):
         bad.append(f"--json {ns.json!r}: a folder, in no folder, or is or lies inside an input")
     window = getattr(ns, "align_window", None)
@@ -200,6 +201,14 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
     return bad
 
 
+def _writable(real: str) -> bool:
+    """Whether the nearest folder above ``real`` that exists can be written."""
+    parent = os.path.dirname(real)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    return os.access(parent, os.W_OK | os.X_OK)
+
+
 def _out_problems(out: str, work: Path, inputs: list[str], overwrite: bool) -> list[str]:
     """What is wrong with ``--out``: every path outside the case folder offered is one that must be
     refused (a file, a folder not uavpose's, under a file)."""
@@ -210,6 +219,8 @@ def _out_problems(out: str, work: Path, inputs: list[str], overwrite: bool) -> l
     real = os.path.realpath(out)
     if os.path.exists(real) and not os.path.isdir(real):
         return ["a file"]
+    if not _writable(real):
+        return ["in a folder that is not writable"]
     if os.path.isdir(real) and os.listdir(real) and not (overwrite and os.path.isfile(os.path.join(real, MARKER))):
         return ["a folder that may not be replaced"]
     return []
