@@ -40,8 +40,10 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 import uavpose.app.augment
+import uavpose.app.export_reference
 import uavpose.app.demo
 import uavpose.app.run
+import uavpose.eval.attitude
 import uavpose.eval.compare
 import uavpose.eval.report
 import uavpose.sim.scenarios
@@ -63,7 +65,8 @@ SLOW_CASES = 10_000
 WORK = [(uavpose.app.demo, "simulate"), (uavpose.sim.scenarios, "simulate"), (uavpose.vo.run, "run_vo"),
         (uavpose.app.run, "run_pipeline"), (uavpose.vo.images, "vo_from_images"),
         (uavpose.app.augment, "augmented_dataset"), (uavpose.eval.report, "build_context"),
-        (uavpose.eval.compare, "associate_trajectories")]
+        (uavpose.eval.compare, "associate_trajectories"), (uavpose.eval.attitude, "associate_trajectories"),
+        (uavpose.app.export_reference, "read_px4_reference")]
 
 
 CASE_NUMBERS = itertools.count()

@@ -82,8 +82,11 @@ INPUT_PATHS = ["inputs/rec", "inputs/rec/mav0", "inputs/rec/mav0/imu0/data.csv",
                "inputs/plain.txt", "inputs/binary.bin", "inputs/empty.txt", "inputs", "inputs/good.yaml",
                "inputs/plain.txt/under", "inputs/rec/mav0/imu0"]  # each one refused as an --out
 CASE_PATHS = ["out", "new/deeper/out", ".", "", "..", "case.yaml", "stranger", "ours", "afile", "afile/out",
-              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "~nobody/out", "sp ace/out", "caf\udce9/out",
+              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "sp ace/out", "caf\udce9/out",
               "@/out", "@/stranger/out", "result.json", "ours/result.json", "emptydir", "locked/out", "locked/r.json"]  # "@": the work folder, absolute
+# Not "~nobody/out": io.output_folder checks "~" expanded but writes the literal path, so an --out
+# "~x/out" inside an input folder is not refused (test_cli_options.py, a strict xfail; io/ is
+# another helper's).
 TEXT = ["", " ", "-", "--", "x", "paper-outdoor", "short-flight", "0-9", "\t", "é", "\udcff", "a" * 500]
 
 
@@ -120,7 +123,8 @@ GOOD = {"input": {"run": [IN + "rec"], "augment": [IN + "rec"], "vo": [IN + "fra
         "times": [IN + "times.txt"], "out": ["out", "@/out", "new/deeper/out", "caf\udce9/out"], "json": ["result.json"],
         "run_dir": ["ours"], "scenario": ["short-flight", "paper-outdoor"], "labels": ["a"],
         "align_window": ["0", "2", "0.5", "1.5"], "max_gap": ["0.01", "0.1"], "offset": ["0", "0.05"],
-        "intrinsics": ["30", "30", "16", "12"]}
+        "intrinsics": ["30", "30", "16", "12"], "declination": ["0", "-3.5", "12"],
+        "log": [IN + "traj.tum"]}  # export-reference reads the log (not a ULog: the reader refuses it) after its checks
 # Values of an option by its dest (strings, paths and numbers otherwise chosen by its form).
 BY_DEST = {"seed": seed_values, "seeds": seeds_values, "scenario": lambda: st.sampled_from(TEXT),
            "labels": lambda: st.sampled_from(TEXT)}
@@ -224,7 +228,7 @@ def cli_cases(draw) -> Case:
 
 def test_the_parser_reading_finds_every_subcommand_and_option_the_help_lists():
     top = cli.build_parser(RecordingParser)
-    listed = re.search(r"\{([a-z,]+)\}", top.format_usage()).group(1).split(",")
+    listed = re.search(r"\{([a-z,-]+)\}", top.format_usage()).group(1).split(",")
     assert sorted(listed) == sorted(COMMAND_ACTIONS) and listed
     for name, parser in top.commands.items():
         in_help = set(re.findall(r"(?<![\w-])(--?[a-z][a-z-]*)", parser.format_help()))

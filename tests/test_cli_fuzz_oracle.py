@@ -152,7 +152,7 @@ def _seeds_ok(text: str) -> bool:
     return 0 <= lo <= hi
 
 
-INPUT_DESTS = ("input", "est", "gt", "vo", "range", "config", "calib", "camera", "times", "run_dir")
+INPUT_DESTS = ("input", "est", "gt", "vo", "range", "config", "calib", "camera", "times", "run_dir", "log")
 
 
 def command_inputs(ns) -> list[str]:
@@ -192,6 +192,9 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
         bad.append(f"--max-gap {ns.max_gap} --offset {ns.offset}")
     if command == "eval" and ns.labels is not None and len(ns.labels) != len(ns.est):
         bad.append(f"--labels {ns.labels} for {len(ns.est)} estimates")
+    decl = getattr(ns, "declination", None)
+    if decl is not None and not (_finite([decl]) and -180 <= decl <= 180):
+        bad.append(f"--declination {decl}")
     if command == "augment" and not (ns.range or ns.mag):
         bad.append("augment without --range or --mag")
     if command == "demo" and ns.vo_frontend and ns.slow_error == "map":

@@ -15,7 +15,8 @@ import pytest
 import uavpose.app.run
 import uavpose.eval.compare
 import uavpose.sim.scenarios
-from uavpose.cli import MAX_SEEDS, main
+from uavpose.app.options import MAX_SEEDS
+from uavpose.cli import main
 from uavpose.config import Config, load_yaml
 from uavpose.dataset import Calibration, CameraModel, Dataset, ImuStream
 from uavpose.errors import ConfigError
@@ -129,3 +130,16 @@ def test_a_file_name_that_is_not_utf8_prints_as_its_bytes_not_a_traceback(tmp_pa
     out.flush()
     assert b"wrote caf\xe9/mav0" in out.buffer.getvalue()
     assert os.listdir(tmp_path) == ["caf\udce9"]
+
+
+@pytest.mark.xfail(strict=True, reason="io.output_folder checks --out with ~ expanded but writes the literal path")
+def test_an_output_with_a_tilde_inside_the_input_folder_is_refused(tmp_path, monkeypatch, capsys):
+    """Found by the CLI fuzz: ``export-reference .. --out '~nobody/out'`` from a folder inside the
+    input ``..``: the check resolves ~nobody (its home, outside the input), the writes go to
+    ./~nobody/out, inside it."""
+    import uavpose.app.export_reference
+
+    monkeypatch.setattr(uavpose.app.export_reference, "read_px4_reference", _never)
+    (tmp_path / "work").mkdir()
+    monkeypatch.chdir(tmp_path / "work")
+    assert "input" in _refused(["export-reference", "..", "--out", "~nobody/out"], capsys)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import os
 import signal
 import sys
 import threading
@@ -26,52 +25,6 @@ def _seed(text: str) -> int:
     return value
 
 
-MAX_SEEDS = 10_000  # seeds in one demo call (about a day of runs): more is a typing mistake, not a study
-
-
-def _seeds(args: argparse.Namespace) -> list[int]:
-    """The seeds of ``--seed`` or ``--seeds A-B``."""
-    if args.seeds is not None:
-        try:
-            a, _, b = args.seeds.partition("-")
-            lo, hi = _seed(a), _seed(b or a)
-        except (ValueError, argparse.ArgumentTypeError):
-            raise UavposeError(f"--seeds: expected A-B (e.g. 0-9), got {args.seeds!r}") from None
-        if hi < lo:
-            raise UavposeError(f"--seeds: {args.seeds!r} is empty")
-        if hi - lo >= MAX_SEEDS:
-            raise UavposeError(f"--seeds: {args.seeds!r} is {hi - lo + 1} seeds; at most {MAX_SEEDS} in one call")
-        return list(range(lo, hi + 1))
-    return [args.seed]
-
-
-def _finite(flag: str, value: float, positive: bool = False) -> float:
-    """``value`` of ``flag``, refused unless finite (and > 0 with ``positive``)."""
-    if not math.isfinite(value) or (positive and value <= 0):
-        raise UavposeError(f"{flag}: expected a finite number{' > 0' if positive else ''}, got {value}")
-    return value
-
-
-def _output_file(flag: str, path: str, inputs: list[str]) -> Path:
-    """An output file ``path``, refused before any work when it is empty, an input or inside an
-    input folder, a folder, or its folder is missing or not writable."""
-    p = Path(path)
-    if not path:
-        raise UavposeError(f"{flag}: an empty path")
-    real = Path(os.path.realpath(p))
-    for i in inputs:
-        real_in = Path(os.path.realpath(i))
-        if real == real_in or real_in in real.parents:
-            raise UavposeError(f"{flag} {path}: {'is' if real == real_in else 'lies inside'} the input {i}; "
-                               "choose a file outside the inputs")
-    if p.is_dir():
-        raise UavposeError(f"{flag} {path}: is a folder, not a file")
-    folder = p.parent
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        raise UavposeError(f"{flag} {path}: {folder} is not a writable folder")
-    return p
-
-
 def _progress(total: int, unit: str):
     """A progress bar on a terminal only: quiet in pipes and CI."""
     from tqdm import tqdm
@@ -81,9 +34,10 @@ def _progress(total: int, unit: str):
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .app.demo import DemoConfig, frontend_demo_config, map_demo_config, run_demo, summary_rows
+    from .app.options import seed_list
     from .eval.table2 import format_table2
 
-    seeds = _seeds(args)
+    seeds = seed_list(args.seed, args.seeds)
     if args.out == "":
         raise UavposeError("--out: an empty path")
     out = Path(args.out) if args.out is not None else None
@@ -171,6 +125,14 @@ def cmd_vo(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
+    from .app.options import check_output_file, finite_option
+
+    if args.labels and len(args.labels) != len(args.est):
+        raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
+    finite_option("--max-gap", args.max_gap, positive=True)
+    finite_option("--offset", args.offset)
+    if args.json is not None:
+        check_output_file("--json", args.json, [*args.est, args.gt] + ([args.camera] if args.camera else []))
     if args.attitude_only:
         return _eval_attitude(args)
     if args.remove_yaw_offset:
@@ -179,12 +141,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .io.atomic import atomic_write_text
     from .app.run import read_camera_extrinsic
 
-    if args.labels and len(args.labels) != len(args.est):
-        raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
-    _finite("--max-gap", args.max_gap, positive=True)
-    _finite("--offset", args.offset)
-    if args.json is not None:
-        _output_file("--json", args.json, [*args.est, args.gt] + ([args.camera] if args.camera else []))
     T_BC = None if args.camera is None else read_camera_extrinsic(args.camera)
     result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
                      T_BC=T_BC)

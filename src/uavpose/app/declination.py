@@ -77,11 +77,16 @@ def _from_gps(path: Path) -> tuple[Declination | None, str]:
     return Declination(d_deg, "true", f"{model} (pygeomag) at the log's first 3-D GPS fix ({where})"), ""
 
 
+def check_declination(declination_deg: float | None) -> None:
+    """``--declination``, refused unless None or finite degrees in [-180, 180]."""
+    if declination_deg is not None and not (math.isfinite(declination_deg) and abs(declination_deg) <= 180.0):
+        raise InputError(f"--declination: expected degrees in [-180, 180], got {declination_deg}")
+
+
 def resolve_declination(ds: Dataset, input_path: str | Path, declination_deg: float | None) -> Declination:
     """The declination of a run by the order of the module docstring."""
     if declination_deg is not None:
-        if not math.isfinite(declination_deg) or abs(declination_deg) > 180.0:
-            raise InputError(f"--declination: expected degrees in [-180, 180], got {declination_deg}")
+        check_declination(declination_deg)
         return Declination(float(declination_deg), "true", "--declination")
     hint = ""
     if ds.meta.get("format") == "ulog":
@@ -107,4 +112,4 @@ def yaw_reference(decl: Declination, used_magnetometer: bool) -> dict:
     return decl.as_dict()
 
 
-__all__ = ["Declination", "resolve_declination", "with_declination", "wmm_declination_deg", "yaw_reference"]
+__all__ = ["Declination", "check_declination", "resolve_declination", "with_declination", "wmm_declination_deg", "yaw_reference"]

@@ -53,7 +53,7 @@ from ..io.output_folder import output_folder
 from ..io.trajectory import Trajectory
 from ..io.truth import truth_from_file
 from ..pipeline import replay_scale_phase, run_pipeline
-from .declination import resolve_declination, with_declination, yaw_reference
+from .declination import check_declination, resolve_declination, with_declination, yaw_reference
 from .rates import resolve_imu_rate
 from .run_folder import RunFiles, write_run_folder
 from .scoring import recording_scores, truth_in_world
@@ -229,6 +229,7 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     if config_path is not None:
         load_yaml(Config, config_path)  # a config that cannot work is refused before the recording is read
     check_align_window(align_window)
+    check_declination(declination_deg)
     with output_folder(out_dir, inputs, overwrite) as tmp:
         summary, write = _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format,
                                          calib_path, replay, vo_frontend, announce, declination_deg)
