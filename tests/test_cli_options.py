@@ -143,3 +143,19 @@ def test_an_output_with_a_tilde_inside_the_input_folder_is_refused(tmp_path, mon
     (tmp_path / "work").mkdir()
     monkeypatch.chdir(tmp_path / "work")
     assert "input" in _refused(["export-reference", "..", "--out", "~nobody/out"], capsys)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "200", "-180.5"])
+def test_run_refuses_a_declination_that_cannot_be_before_reading(tmp_path, monkeypatch, capsys, value):
+    monkeypatch.setattr(uavpose.app.run, "read_input", _never)
+    msg = _refused(["run", str(tmp_path), f"--declination={value}", "--out", str(tmp_path / "o")], capsys)
+    assert msg.startswith("uavpose: error: --declination: expected degrees in [-180, 180]")
+
+
+def test_eval_attitude_only_checks_its_options_as_eval_does(tum, tmp_path, monkeypatch, capsys):
+    import uavpose.eval.attitude
+
+    monkeypatch.setattr(uavpose.eval.attitude, "associate_trajectories", _never)
+    base = ["eval", str(tum), "--gt", str(tum), "--attitude-only"]
+    assert "--max-gap: expected a finite number > 0" in _refused(base + ["--max-gap", "nan"], capsys)
+    assert "is the input" in _refused(base + ["--json", str(tum)], capsys)  # was overwritten
