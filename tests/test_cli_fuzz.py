@@ -83,9 +83,10 @@ class Hang(BaseException):
 # ---------------------------------------------------------------- the inputs
 
 
-def _recording(path: Path) -> None:
-    """A still 2.5 s recording with a camera, range, VO and ground truth (every stream `run`
-    takes), without the marker of a folder uavpose wrote: no case may replace it."""
+def _recording(path: Path, truth_stride: int) -> None:
+    """A still 2.5 s recording with a camera, range, VO and ground truth at every
+    ``truth_stride``-th IMU stamp (every stream `run` takes), without the marker of a folder
+    uavpose wrote: no case may replace it."""
     n = 500
     t = np.arange(n) / 200.0
     rng = np.random.default_rng(0)
@@ -96,16 +97,18 @@ def _recording(path: Path) -> None:
     cam = CameraModel(32, 24, 30.0, 30.0, 16.0, 12.0, "radtan", (0.0, 0.0, 0.0, 0.0))
     p = 1e-3 * np.column_stack([np.cos(tv), np.sin(tv), tv])  # not one point: the run's scores need a spread
     ds = Dataset(imu=imu, calib=Calibration(camera=cam), t0_ns=10**18, range=RangeStream(tv, np.full(len(tv), 1.0)),
-                 vo=VoStream(tv, p, q), truth=Truth(t, 1e-3 * np.column_stack([np.cos(t), np.sin(t), t]),
-                                                    np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))))
+                 vo=VoStream(tv, p, q), truth=Truth(t[::truth_stride], 1e-3 * np.column_stack(
+                     [np.cos(t), np.sin(t), t])[::truth_stride], np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))[::truth_stride]))
     write_asl(ds, path)
     (path / ".uavpose-output").unlink()
 
 
-def build_inputs(root: Path) -> Path:
-    """Every input a case may name, under ``root/inputs`` (never written by a case)."""
+def build_inputs(root: Path, truth_stride: int = 10) -> Path:
+    """Every input a case may name, under ``root/inputs`` (never written by a case). A real run
+    scores against the truth, which needs ``truth_stride`` 1 (at 20 Hz, uavpose run's scoring
+    fails after the work: "trajectory.t_s: repeated stamp"; an eval issue, not the CLI's)."""
     inp = root / "inputs"
-    _recording(inp / "rec")
+    _recording(inp / "rec", truth_stride)
     frames = inp / "frames"
     frames.mkdir()
     img = (np.arange(32 * 24).reshape(24, 32) % 251).astype(np.uint8)
@@ -123,13 +126,17 @@ def build_inputs(root: Path) -> Path:
     return inp
 
 
-def signature(folder: Path) -> dict[str, tuple]:
-    """Every entry under ``folder`` with its size, mtime, inode and mode: any write changes it."""
+def signature(folder: Path, files_only: bool = False) -> dict[str, tuple]:
+    """Every entry under ``folder`` with its size, mtime, inode and mode: any write changes it.
+    ``files_only``: a folder is just ("dir",), so one may be replaced by a folder (an empty
+    --out is) while every file in it must stay."""
     out = {}
     for dirpath, dirnames, filenames in os.walk(folder):
         for name in dirnames + filenames:
-            st_ = os.lstat(os.path.join(dirpath, name))
-            out[os.path.relpath(os.path.join(dirpath, name), folder)] = (st_.st_size, st_.st_mtime_ns, st_.st_ino, st_.st_mode)
+            path = os.path.join(dirpath, name)
+            st_ = os.lstat(path)
+            is_dir = name in dirnames and files_only
+            out[os.path.relpath(path, folder)] = ("dir",) if is_dir else (st_.st_size, st_.st_mtime_ns, st_.st_ino, st_.st_mode)
     return out
 
 
@@ -230,15 +237,15 @@ def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tal
     """Run ``case`` in a fresh folder under ``root/cases`` and record its outcome and problems."""
     case_dir = root / "cases" / f"case{next(CASE_NUMBERS)}"
     work = _prepare(case_dir, case)
-    kept = {k: v for k, v in snapshot(work).items() if not k.startswith("ours")}
+    kept = {k: v for k, v in signature(work, files_only=True).items() if not k.startswith("ours")}
     argv = [a.replace("@/", f"{work}/") for a in case.argv]
     cwd = os.getcwd()
     os.chdir(work)
     try:
         t = time.perf_counter()
         outcome, _, stderr = _call_main(argv, limit_s)
-        if os.environ.get("FUZZ_DEBUG"):
-            print("CASE", case.command, outcome, f"{time.perf_counter() - t:.4f}", stderr.strip().splitlines()[-1:] if stderr.strip() else "")
+        if os.environ.get("FUZZ_DEBUG"):  # one line per case, to see where the cases end and their cost
+            print("CASE", case.command, outcome, f"{time.perf_counter() - t:.4f}", stderr.strip().splitlines()[-1:])
         tally.slowest_s = max(tally.slowest_s, time.perf_counter() - t)
         problems = _outcome_problems(outcome, stderr, case)
         if outcome == "reached":
@@ -246,7 +253,7 @@ def run_case(case: Case, root: Path, inputs_before: dict[str, tuple], tally: Tal
             problems += oracle_problems(case.command, ns, case.config, work)
     finally:
         os.chdir(cwd)
-    after = snapshot(work)
+    after = signature(work, files_only=True)
     problems += [f"changed or removed: {k}" for k, v in kept.items() if after.get(k) != v]
     problems += [f"left behind: {p}" for p in _leftovers(case_dir)]
     if signature(root / "inputs") != inputs_before:
@@ -275,13 +282,13 @@ def stub_work(mp: pytest.MonkeyPatch) -> None:
 
 
 @contextmanager
-def fuzz_root(tmp_path: Path) -> Iterator[Path]:
+def fuzz_root(tmp_path: Path, truth_stride: int = 10) -> Iterator[Path]:
     """A folder with the inputs and ``cases/``, SIGALRM raising Hang, and SIGALRM and SIGTERM as
     they were afterwards. On a RAM disk when there is one: a case makes and removes a few
     folders, 25 times faster there."""
     shm = Path("/dev/shm")
     root = Path(tempfile.mkdtemp(prefix="uavpose-cli-fuzz-", dir=shm)) if os.access(shm, os.W_OK) else tmp_path
-    build_inputs(root)
+    build_inputs(root, truth_stride)
     (root / "cases").mkdir()
     handlers = {s: signal.getsignal(s) for s in (signal.SIGALRM, signal.SIGTERM)}
     signal.signal(signal.SIGALRM, _alarm)
@@ -325,7 +332,8 @@ def fuzz(root: Path, cases: int) -> Tally:
 def _report(tally: Tally, elapsed_s: float) -> str:
     n = sum(tally.outcomes.values())
     shown = "\n".join(f"  {argv}: {p}" for argv, p in tally.problems[:15])
-    return (f"{n} cases in {elapsed_s:.1f} s (slowest {tally.slowest_s:.2f} s, in the cases {tally.body_s:.1f} s): {dict(sorted(tally.outcomes.items()))}; "
+    return (f"{n} cases in {elapsed_s:.1f} s (slowest {tally.slowest_s:.2f} s, in the cases {tally.body_s:.1f} s): "
+            f"{dict(sorted(tally.outcomes.items()))}; "
             f"foreign exceptions {tally.outcomes['foreign']}, hangs {tally.outcomes['hang']}, "
             f"problems {len(tally.problems)}\n{shown}")
 

@@ -81,9 +81,11 @@ INPUT_PATHS = ["inputs/rec", "inputs/rec/mav0", "inputs/rec/mav0/imu0/data.csv",
                "inputs/frames/1000000000000000000.png", "inputs/traj.tum", "inputs/times.txt", "inputs/calib.txt",
                "inputs/plain.txt", "inputs/binary.bin", "inputs/empty.txt", "inputs", "inputs/good.yaml",
                "inputs/plain.txt/under", "inputs/rec/mav0/imu0"]  # each one refused as an --out
+# In the case's work folder (test_cli_fuzz._prepare makes stranger/, ours/, afile, emptydir/,
+# locked/ and case.yaml); "@/": the work folder as an absolute path; 300 characters: too long a name.
 CASE_PATHS = ["out", "new/deeper/out", ".", "", "..", "case.yaml", "stranger", "ours", "afile", "afile/out",
-              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "sp ace/out", "caf\udce9/out",
-              "@/out", "@/stranger/out", "result.json", "ours/result.json", "emptydir", "locked/out", "locked/r.json"]  # "@": the work folder, absolute
+              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "sp ace/out", "caf\udce9/out", "@/out",
+              "@/stranger/out", "result.json", "ours/result.json", "emptydir", "locked/out", "locked/r.json"]
 # Not "~nobody/out": io.output_folder checks "~" expanded but writes the literal path, so an --out
 # "~x/out" inside an input folder is not refused (test_cli_options.py, a strict xfail; io/ is
 # another helper's).
@@ -91,7 +93,8 @@ TEXT = ["", " ", "-", "--", "x", "paper-outdoor", "short-flight", "0-9", "\t", "
 
 
 def path_values() -> st.SearchStrategy[str]:
-    """Paths relative to the case's work folder (cwd): inputs, case paths, absolute ones."""
+    """Paths relative to the case's work folder (its cwd): the shared inputs, the case's own paths,
+    and text that is hardly a path."""
     inputs = st.sampled_from(INPUT_PATHS).map(lambda p: "../../../" + p)
     return st.one_of(inputs, st.sampled_from(CASE_PATHS), st.sampled_from(TEXT))
 
@@ -115,7 +118,7 @@ def seeds_values() -> st.SearchStrategy[str]:
 
 IN = "../../../inputs/"
 CONFIG_NAME = "case.yaml"  # the case's config file, written into its work folder
-# Values that pass an option's own checks, by dest (and command): drawn half the time, so that
+# Values that pass an option's own checks, by dest (and command): drawn two times in three, so that
 # many cases get through to the work. An option not named here gets the generic values alone.
 GOOD = {"input": {"run": [IN + "rec"], "augment": [IN + "rec"], "vo": [IN + "frames"]},
         "est": [IN + "traj.tum"], "gt": [IN + "traj.tum"], "vo": [IN + "traj.tum"], "range": [IN + "rec/mav0/range0"],
@@ -205,7 +208,7 @@ ODD_FLAGS = st.sampled_from(["--bogus", "-h", "--help", "-x"])
 def cli_cases(draw) -> Case:
     """A command and its argv: each option present one time in four (a required one seldom missing), in
     any order, seldom two of a mutually exclusive group; now and then a flag that does not exist,
-    ``-h``, no positionals."""
+    ``-h``, no positionals, no subcommand."""
     top, commands = command_actions()
     name = draw(COMMANDS)
     config = draw(config_cases()) if any(a.dest == "config" for a in commands[name]) else NO_CONFIG
@@ -223,6 +226,8 @@ def cli_cases(draw) -> Case:
     positionals = [] if draw(rarely(30)) else [a for a in commands[name] if not a.option_strings]
     argv = [w for a in positionals for w in draw(action_argv(name, a))]
     pre = [a.option_strings[-1] for a in top if a.nargs == 0 and a.dest != "help" and draw(st.booleans())]  # -v
+    if draw(rarely(100)):  # no subcommand at all
+        return Case(name, pre + [w for ws in words for w in ws], config)
     return Case(name, pre + [name] + argv + [w for ws in words for w in ws], config)
 
 

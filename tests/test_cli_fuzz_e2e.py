@@ -40,7 +40,7 @@ def _outputs_inside_the_case(case: Case) -> bool:
 @pytest.fixture()
 def real_workspace(tmp_path, monkeypatch):
     """The fuzz folder, with a run folder (``inputs/run``) that each case gets a copy of as ``ours``."""
-    with fuzz_root(tmp_path) as root:
+    with fuzz_root(tmp_path, truth_stride=1) as root:
         monkeypatch.chdir(root / "inputs")
         assert cli.main(["run", "rec", "--out", "run"]) == 0
         monkeypatch.undo()
