@@ -84,11 +84,8 @@ INPUT_PATHS = ["inputs/rec", "inputs/rec/mav0", "inputs/rec/mav0/imu0/data.csv",
 # In the case's work folder (test_cli_fuzz._prepare makes stranger/, ours/, afile, emptydir/,
 # locked/ and case.yaml); "@/": the work folder as an absolute path; 300 characters: too long a name.
 CASE_PATHS = ["out", "new/deeper/out", ".", "", "..", "case.yaml", "stranger", "ours", "afile", "afile/out",
-              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "sp ace/out", "caf\udce9/out", "@/out",
+              "missing.tum", "x" * 300, "out/" + "y" * 300 + "/z", "~nobody/out", "sp ace/out", "caf\udce9/out", "@/out",
               "@/stranger/out", "result.json", "ours/result.json", "emptydir", "locked/out", "locked/r.json"]
-# Not "~nobody/out": io.output_folder checks "~" expanded but writes the literal path, so an --out
-# "~x/out" inside an input folder is not refused (test_cli_options.py, a strict xfail; io/ is
-# another helper's).
 TEXT = ["", " ", "-", "--", "x", "paper-outdoor", "short-flight", "0-9", "\t", "é", "\udcff", "a" * 500]
 
 

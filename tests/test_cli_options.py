@@ -132,11 +132,10 @@ def test_a_file_name_that_is_not_utf8_prints_as_its_bytes_not_a_traceback(tmp_pa
     assert os.listdir(tmp_path) == ["caf\udce9"]
 
 
-@pytest.mark.xfail(strict=True, reason="io.output_folder checks --out with ~ expanded but writes the literal path")
 def test_an_output_with_a_tilde_inside_the_input_folder_is_refused(tmp_path, monkeypatch, capsys):
     """Found by the CLI fuzz: ``export-reference .. --out '~nobody/out'`` from a folder inside the
-    input ``..``: the check resolves ~nobody (its home, outside the input), the writes go to
-    ./~nobody/out, inside it."""
+    input ``..``: the check resolved ~nobody (its home, outside the input) while the writes went to
+    ./~nobody/out, inside it (io.output_folder now takes a quoted ~ literally in both)."""
     import uavpose.app.export_reference
 
     monkeypatch.setattr(uavpose.app.export_reference, "read_px4_reference", _never)
