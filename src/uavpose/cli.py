@@ -25,19 +25,6 @@ def _seed(text: str) -> int:
     return value
 
 
-def _seeds(args: argparse.Namespace) -> list[int]:
-    if args.seeds:
-        try:
-            a, _, b = args.seeds.partition("-")
-            lo, hi = _seed(a), _seed(b or a)
-        except (ValueError, argparse.ArgumentTypeError):
-            raise UavposeError(f"--seeds: expected A-B (e.g. 0-9), got {args.seeds!r}") from None
-        if hi < lo:
-            raise UavposeError(f"--seeds: {args.seeds!r} is empty")
-        return list(range(lo, hi + 1))
-    return [args.seed]
-
-
 def _progress(total: int, unit: str):
     """A progress bar on a terminal only: quiet in pipes and CI."""
     from tqdm import tqdm
@@ -47,10 +34,13 @@ def _progress(total: int, unit: str):
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .app.demo import DemoConfig, frontend_demo_config, map_demo_config, run_demo, summary_rows
+    from .app.options import seed_list
     from .eval.table2 import format_table2
 
-    seeds = _seeds(args)
-    out = Path(args.out) if args.out else None
+    seeds = seed_list(args.seed, args.seeds)
+    if args.out == "":
+        raise UavposeError("--out: an empty path")
+    out = Path(args.out) if args.out is not None else None
     if args.vo_frontend and args.slow_error == "map":
         raise ConfigError("demo: --slow-error map is a VO emulator setting; it does not go with --vo-frontend")
     cfg = frontend_demo_config() if args.vo_frontend else map_demo_config() if args.slow_error == "map" else DemoConfig()
@@ -94,8 +84,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .sim.scenarios import simulate
+    from .io.output_folder import check_output_path
+    from .sim.scenarios import default_config, simulate
 
+    default_config(args.scenario)  # an unknown scenario, and --out, refused before the simulation
+    check_output_path(args.out, (), args.overwrite)
     ds = simulate(args.scenario, args.seed)
     if args.images:
         from .sim.frontend_loop import write_asl_with_images
@@ -132,6 +125,14 @@ def cmd_vo(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
+    from .app.options import check_output_file, finite_option
+
+    if args.labels and len(args.labels) != len(args.est):
+        raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
+    finite_option("--max-gap", args.max_gap, positive=True)
+    finite_option("--offset", args.offset)
+    if args.json is not None:
+        check_output_file("--json", args.json, [*args.est, args.gt] + ([args.camera] if args.camera else []))
     if args.attitude_only:
         return _eval_attitude(args)
     if args.remove_yaw_offset:
@@ -140,8 +141,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .io.atomic import atomic_write_text
     from .app.run import read_camera_extrinsic
 
-    if args.labels and len(args.labels) != len(args.est):
-        raise UavposeError(f"--labels: {len(args.labels)} labels for {len(args.est)} estimates")
     T_BC = None if args.camera is None else read_camera_extrinsic(args.camera)
     result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
                      T_BC=T_BC)
@@ -351,8 +350,10 @@ def _add_report(sub) -> None:
     r.set_defaults(func=cmd_report)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
+def build_parser(parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The parser of every subcommand; ``parser_class`` (an ArgumentParser subclass, the
+    subcommands' too) lets a test read the options off as they are added."""
+    p = parser_class(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
     p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
     sub = p.add_subparsers(dest="command", required=True)
     for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_export_reference, _add_report):
@@ -366,6 +367,9 @@ def _terminate(signum: int, _frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    reconfigure = getattr(sys.stdout, "reconfigure", None)
+    if reconfigure is not None and getattr(sys.stdout, "errors", None) == "strict":
+        reconfigure(errors="surrogateescape")  # a file name that is not UTF-8 prints as its bytes, not a traceback
     args = build_parser().parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)

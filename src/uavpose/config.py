@@ -234,6 +234,11 @@ class Config:
     vision: VisionConfig = field(default_factory=VisionConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
+    def __post_init__(self) -> None:
+        # The filter's IMU noise, checked here and not in ImuConfig: a recording without noise
+        # figures carries an ImuConfig of NaN (io.asl_write), never used as the filter's.
+        _check(self.imu, "imu", positive=tuple(f.name for f in dataclasses.fields(ImuConfig)))
+
 
 # ---------------------------------------------------------------- generic (de)serialisation
 
@@ -272,6 +277,10 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
         args = typing.get_args(tp)
+        if origin is tuple and args and args[-1] is not Ellipsis:  # tuple[float, float, float]: that many
+            if len(value) != len(args):
+                raise ConfigError(f"{where}: expected a list of {len(args)}, got {len(value)} value(s)")
+            return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
         inner = args[0] if args else Any
         return tuple(_coerce(v, inner, f"{where}[{i}]") for i, v in enumerate(value))
     if tp is float:
