@@ -53,6 +53,9 @@ def test_a_stream_largely_unfused_is_named_and_a_mostly_fused_one_is_not():
     w = unused_warnings(streams(n_ok - 1, 100 - n_ok + 1), Config())
     assert len(w) == 1 and w[0].startswith(f"range: {100 - n_ok + 1} of its 100 samples after the filter's start")
     assert unused_warnings(streams(0, 0), Config()) == []  # never fused: fusion_warnings says so
+    vo = {"vo": {"read": 110, "used": 60, "gated": 2, "unused": 48, "late": 0, "dropped": 0, "before_filter": 10}}
+    assert len(unused_warnings(vo, Config())) == 1
+    assert unused_warnings(vo, Config(), {"vo": 38}) == []  # 38 poses waited for the take-off scale: 2 of 62 lost
     mag = {"mag": {"read": 100, "used": 1, "gated": 0, "unused": 99, "late": 0, "dropped": 0, "before_filter": 0}}
     assert unused_warnings(mag, Config()) == []  # the magnetometer at alignment only
     heading = dataclasses.replace(Config(), vision=dataclasses.replace(Config().vision, use_mag_heading=True))

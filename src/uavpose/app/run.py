@@ -258,7 +258,7 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     summary["imu_rate"] = {k: v for k, v in rate.items() if k != "warning"}
     summary["sensors"] = sensors
     warnings = ([rate["warning"]] if rate["warning"] else []) + sensor_warnings(ds) + summary.pop("warnings", [])
-    warnings += unused_warnings(summary["streams"], cfg)
+    warnings += unused_warnings(summary["streams"], cfg, {"vo": scale_phase_poses(ds, res)})
     if warnings:
         summary = {"warnings": warnings} | summary
     mask = replayed.pop("mask") if replayed else None
@@ -276,6 +276,15 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     gt_file = None if truth_W is None else Trajectory(truth_W.t_s, truth_W.p, truth_W.q_wxyz, ds.t0_ns)
     files = RunFiles(config=cfg, summary=summary, metrics=metrics, groundtruth=gt_file, replayed=mask)
     return summary, lambda tmp: write_run_folder(tmp, res, ds.t0_ns, files)
+
+
+def scale_phase_poses(ds: Dataset, res) -> int:
+    """VO poses after the filter's start and before the first one fused (the scale phase; all of
+    them when the scale was never accepted)."""
+    if ds.vo is None or len(res.t_s) == 0:
+        return 0
+    end = res.scale.fusing_since_s if res.scale.fusing_since_s is not None else np.inf
+    return int(((ds.vo.t_s > res.t_s[0] - 1e-9) & (ds.vo.t_s < end)).sum())
 
 
 def _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend) -> tuple[Dataset, dict, dict | None]:

@@ -77,20 +77,23 @@ def sensor_warnings(ds: Dataset) -> list[str]:
     return out
 
 
-def unused_warnings(streams: dict, cfg: Config) -> list[str]:
+def unused_warnings(streams: dict, cfg: Config, waiting: dict[str, int] | None = None) -> list[str]:
     """Streams of ``summary.json``'s ``streams`` fused in flight, of which some were fused but more
     than UNUSED_FRACTION not, after the filter's start (a stream never fused has its own warning,
-    :func:`uavpose.app.summary.fusion_warnings`; the magnetometer counts only with heading updates)."""
-    out = []
+    :func:`uavpose.app.summary.fusion_warnings`; the magnetometer counts only with heading updates).
+    ``waiting``: samples per stream that the design leaves unfused after the start (the VO poses
+    of the scale phase, before the take-off scale is accepted), not counted as lost."""
+    out, waiting = [], waiting or {}
     in_flight = {"range", "vo"} | ({"mag"} if cfg.vision.use_mag_heading else set())
     for name, c in streams.items():
         if name not in in_flight or not c.get("read") or not c.get("used"):
             continue
-        after = c["read"] - c.get("before_filter", 0)
+        after = c["read"] - c.get("before_filter", 0) - waiting.get(name, 0)
         lost = after - c["used"]
         if after > 0 and lost / after > UNUSED_FRACTION:
             out.append(f"{name}: {lost} of its {after} samples after the filter's start ({100 * lost / after:.1f} %) "
-                       f"were not fused: {c['gated']} gated, {c['unused'] - c.get('before_filter', 0)} unused, "
+                       f"were not fused: {c['gated']} gated, "
+                       f"{c['unused'] - c.get('before_filter', 0) - waiting.get(name, 0)} unused, "
                        f"{c['late']} late, {c['dropped']} malformed")
     return out
 
