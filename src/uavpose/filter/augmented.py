@@ -22,10 +22,9 @@ from dataclasses import dataclass, replace
 from typing import Literal, Union
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import FilterError
-from ..geometry import quat_exp, quat_to_rot, skew
+from ..geometry import quat_exp, quat_to_rot
 from .state import Idx
 
 
@@ -276,17 +275,6 @@ def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.
 
 
 # ---------------------------------------------------------------- the blocks in an update
-
-
-def reset_jacobian_full(core: np.ndarray, blocks: list[AugBlock], dx: np.ndarray) -> np.ndarray:
-    """The reset Jacobian of the whole error state: the core's ``core`` (15x15), ``I`` for a
-    vector block, ``I - [e x]/2`` for a rotation block (docs/design.md 3.3 step 5)."""
-    J = scipy.linalg.block_diag(core, np.eye(dx.size - Idx.N))
-    for b in blocks:
-        if b.kind == "rot":
-            sl = slice(b.start, b.start + 3)
-            J[sl, sl] = np.eye(3) - 0.5 * skew(dx[sl])
-    return J
 
 
 def inject_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], dx: np.ndarray) -> dict[str, np.ndarray]:

@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from scipy.stats import chi2
 
 from . import kernel as eskf_kernel
+from . import update as kf_update
 from ..config import ImuConfig
 from ..errors import FilterError, InputError
 from .augmented import (
@@ -29,7 +29,6 @@ from .augmented import (
     reclone_covariance,
     inject_blocks,
     new_block,
-    reset_jacobian_full,
     with_noise_frame,
 )
 from .ins import Increments, InsState, ins_step
@@ -66,6 +65,15 @@ def update_counts(innovations) -> dict[str, dict[str, int]]:
         c = out.setdefault(rec.kind, {"accepted": 0, "gated": 0})
         c["accepted" if rec.accepted else "gated"] += 1
     return out
+
+
+_REFUSALS = {
+    kf_update.NOT_POSITIVE_DEFINITE: "innovation covariance S is not positive definite",
+    kf_update.INVALID_COVARIANCE: "update produced an invalid covariance",
+    kf_update.NON_FINITE_RESIDUAL: "non-finite r",
+    kf_update.NON_FINITE_H: "non-finite H",
+    kf_update.NON_FINITE_R: "non-finite R",
+}
 
 
 def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
@@ -108,6 +116,7 @@ class Eskf:
     covariance_repairs: int = 0  # predictions whose covariance was repaired (:meth:`_healthy`)
     aug: list[AugBlock] = field(default_factory=list, init=False)  # states after the 15 core ones (Eskf.add_block)
     aug_x: dict[str, np.ndarray] = field(default_factory=dict, init=False)  # their nominal values (3x3 for "rot")
+    reference_update: bool = field(default=False, init=False)  # update by the numpy reference (benchmarks, tests)
 
     def __post_init__(self) -> None:
         check_unit_quaternion(self.x.q_WB, "state.q_WB")
@@ -120,6 +129,7 @@ class Eskf:
         self._gqg_diag = noise_diagonal(self.imu)
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
+        self._rot_cache: tuple[tuple[int, ...], np.ndarray] = ((), np.array([Idx.theta.start]))
 
     # ------------------------------------------------------------ augmented states
 
@@ -273,20 +283,15 @@ class Eskf:
         return self._gate_cache[dof]
 
     def _checked(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``r``, ``H`` (a model of the core states only padded with zeros) and ``R`` as float
-        arrays that fit the filter and are finite, else :class:`FilterError`."""
+        """``r``, ``H`` (n columns, or the core's 15: the rest zero) and ``R`` as float arrays
+        that fit the filter, else :class:`FilterError` (their values are checked by the update)."""
         r = np.atleast_1d(np.asarray(r, dtype=float))
         H = np.atleast_2d(np.asarray(H, dtype=float))
         R = np.atleast_2d(np.asarray(R, dtype=float))
         m = len(r)
         n = self.P.shape[0]
-        if H.shape == (m, Idx.N) and n > Idx.N:
-            H = np.hstack([H, np.zeros((m, n - Idx.N))])
-        if H.shape != (m, n) or R.shape != (m, m):
+        if r.ndim != 1 or H.shape not in ((m, n), (m, Idx.N)) or R.shape != (m, m):
             raise FilterError(f"{kind}: shapes r {r.shape}, H {H.shape}, R {R.shape} do not fit")
-        for name, a in (("r", r), ("H", H), ("R", R)):
-            if not np.isfinite(a).all():
-                raise FilterError(f"{kind}: non-finite {name}")
         return r, H, R
 
     @property
@@ -300,33 +305,40 @@ class Eskf:
         return rec
 
     def update(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str, gate: bool = True) -> Innovation:
-        """Gate, Joseph-form update, inject, reset (docs/design.md 3.3; P31-P33).
+        """Gate, Joseph-form update, inject, reset (docs/design.md 3.3; P31-P33), by the compiled
+        :func:`uavpose.filter.update.joseph_update` (``reference_update``: by the readable numpy
+        routine, the same to 1e-12).
 
-        Refuses non-finite inputs or a non-positive-definite ``S`` with :class:`FilterError`
-        before anything in the state changes.
+        Refuses non-finite inputs, a non-positive-definite ``S`` or an update that leaves a
+        variance <= 0 with :class:`FilterError` before anything in the state changes.
         """
         r, H, R = self._checked(r, H, R, kind)
-        n = self.P.shape[0]
-        ph = self.P @ H.T
-        S = H @ ph + R
-        S = 0.5 * (S + S.T)
-        try:
-            cho = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            raise FilterError(f"{kind}: innovation covariance S is not positive definite") from None
-        nis = float(r @ scipy.linalg.cho_solve(cho, r, check_finite=False))
-        if gate and nis > self.gate(len(r)):
+        threshold = self.gate(len(r)) if gate else np.inf
+        rot = self._rot_starts()
+        if self.reference_update:
+            for name, a in (("r", r), ("H", H), ("R", R)):
+                if not np.isfinite(a).all():
+                    raise FilterError(f"{kind}: non-finite {name}")
+            status, nis, S, dx, P = kf_update.joseph_update_reference(self.P, r, H, R, threshold, rot)
+        else:
+            status, nis, S, dx, P = kf_update.joseph_update(np.ascontiguousarray(self.P), r, np.ascontiguousarray(H),
+                                                            np.ascontiguousarray(R), threshold, rot)
+        if status == kf_update.GATED:
             return self._record(kind, r, S, nis, False)
-        K = scipy.linalg.cho_solve(cho, ph.T, check_finite=False).T
-        dx = K @ r
-        ikh = np.eye(n) - K @ H
-        P = ikh @ self.P @ ikh.T + K @ R @ K.T  # Joseph form: symmetric and PSD for any gain
-        J = reset_jacobian_full(reset_jacobian(dx[Idx.theta]), self.aug, dx)
-        P = J @ P @ J.T
-        P = 0.5 * (P + P.T)
-        if not np.isfinite(P).all() or (np.diag(P) <= 0).any():
-            raise FilterError(f"{kind}: update produced an invalid covariance")
-        self.x = inject(self.x, dx[:Idx.N])
-        self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx))
+        if status != kf_update.ACCEPTED:
+            raise FilterError(f"{kind}: {_REFUSALS[status]}")
+        if self.reference_update:
+            self.x = inject(self.x, dx[:Idx.N])
+        else:
+            self.x = NominalState.from_vector(kf_update.inject_core(self.x.as_vector(), dx))
+        if self.aug:
+            self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx))
         self.P = P
         return self._record(kind, r, S, nis, True)
+
+    def _rot_starts(self) -> np.ndarray:
+        """The first index of every rotation error: the core's dtheta and each "rot" block."""
+        key = tuple(b.start for b in self.aug if b.kind == "rot")
+        if self._rot_cache[0] != key:
+            self._rot_cache = (key, np.array((Idx.theta.start,) + key, dtype=np.int64))
+        return self._rot_cache[1]

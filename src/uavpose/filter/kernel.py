@@ -44,7 +44,7 @@ def _quat_to_rot(q):
 
 
 @njit(cache=True)
-def _quat_mul_exp(q, s):
+def quat_mul_exp(q, s):
     a2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
     if a2 < 1e-12:
         c = 1.0 - a2 / 8.0
@@ -107,7 +107,7 @@ def _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W):
     sigma = dth + _cross(dth_prev, dth) / 12.0
     r0 = _quat_to_rot(q)
     dvc = dv + 0.5 * _cross(dth, dv) + (_cross(dth_prev, dv) + _cross(dv_prev, dth)) / 12.0
-    q_new = _quat_mul_exp(q, sigma)
+    q_new = quat_mul_exp(q, sigma)
     v_new = v + r0 @ dvc + g_W * dt
     p_new = p + 0.5 * (v + v_new) * dt
     return p_new, q_new, v_new, dth, dv, r0
