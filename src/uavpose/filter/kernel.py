@@ -80,21 +80,62 @@ def _skew(a):
     return m
 
 
+def _phi_pattern() -> tuple[np.ndarray, np.ndarray]:
+    """The columns where each row of Phi can be nonzero (from the blocks of F and F^2, docs/design.md 3.1):
+    p: p (diagonal), theta, v (diagonal), b_a; theta: theta, b_g; v: theta, v (diagonal), b_a,
+    b_g; b_a, b_g: their diagonal. Padded with -1; and the count per row."""
+    blocks = {0: (3, 9), 1: (3, 12), 2: (3, 9, 12)}  # full 3x3 blocks per row block
+    cols = np.full((15, 10), -1, dtype=np.int64)
+    nnz = np.zeros(15, dtype=np.int64)
+    for i in range(15):
+        own = [i] + ([6 + i] if i < 3 else [])  # the diagonal, and p's dt I on v
+        row = sorted(set(own + [c for start in blocks.get(i // 3, ()) for c in range(start, start + 3)]))
+        cols[i, :len(row)] = row
+        nnz[i] = len(row)
+    return cols, nnz
+
+
+_PHI_COLS, _PHI_NNZ = _phi_pattern()
+
+
+@njit(cache=True, inline="always")
+def _mm3(a, b):
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _mv3(a, v):
+    return np.array([a[0, 0] * v[0] + a[0, 1] * v[1] + a[0, 2] * v[2],
+                     a[1, 0] * v[0] + a[1, 1] * v[1] + a[1, 2] * v[2],
+                     a[2, 0] * v[0] + a[2, 1] * v[1] + a[2, 2] * v[2]])
+
+
 @njit(cache=True)
 def _phi(r, w, f, dt):
-    """Phi = I + F dt + (F dt)^2 / 2 with F of docs/design.md 3.1 (dense 15x15, built from blocks)."""
-    fm = np.zeros((15, 15))
+    """Phi = I + F dt + (F dt)^2 / 2 with F of docs/design.md 3.1, filled block by block from F's
+    and F^2's nonzero blocks (``(F^2)_{p,theta} = -R[f x]``, ``_{p,ba} = -R``, ``_{theta,theta} =
+    [w x]^2``, ``_{theta,bg} = [w x]``, ``_{v,theta} = R[f x][w x]``, ``_{v,bg} = R[f x]``)."""
+    phi = np.eye(15)
     wx = _skew(w)
-    rfx = r @ _skew(f)
+    rfx = _mm3(r, _skew(f))
+    wx2 = _mm3(wx, wx)
+    rfxwx = _mm3(rfx, wx)
+    h = 0.5 * dt * dt
     for i in range(3):
-        fm[i, 6 + i] = 1.0
-        fm[3 + i, 12 + i] = -1.0
+        phi[i, 6 + i] = dt
+        phi[3 + i, 12 + i] = -dt
         for j in range(3):
-            fm[3 + i, 3 + j] = -wx[i, j]
-            fm[6 + i, 3 + j] = -rfx[i, j]
-            fm[6 + i, 9 + j] = -r[i, j]
-    fdt = fm * dt
-    phi = np.eye(15) + fdt + 0.5 * (fdt @ fdt)
+            phi[i, 3 + j] = -h * rfx[i, j]
+            phi[i, 9 + j] = -h * r[i, j]
+            phi[3 + i, 3 + j] += -dt * wx[i, j] + h * wx2[i, j]
+            phi[3 + i, 12 + j] += h * wx[i, j]
+            phi[6 + i, 3 + j] = -dt * rfx[i, j] + h * rfxwx[i, j]
+            phi[6 + i, 9 + j] = -dt * r[i, j]
+            phi[6 + i, 12 + j] = h * rfx[i, j]
     return phi
 
 
@@ -108,24 +149,46 @@ def _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W):
     r0 = _quat_to_rot(q)
     dvc = dv + 0.5 * _cross(dth, dv) + (_cross(dth_prev, dv) + _cross(dv_prev, dth)) / 12.0
     q_new = quat_mul_exp(q, sigma)
-    v_new = v + r0 @ dvc + g_W * dt
+    v_new = v + _mv3(r0, dvc) + g_W * dt
     p_new = p + 0.5 * (v + v_new) * dt
     return p_new, q_new, v_new, dth, dv, r0
 
 
 @njit(cache=True, inline="always")
 def _covariance_step(P, phi, gqg_diag, dt):
-    """``Phi P Phi^T + Q_d``, symmetrized, with ``Q_d = 0.5 (Phi D Phi^T + D) dt`` and
-    ``D = G Qc G^T`` diagonal (isotropic noise)."""
-    pp = phi @ P @ phi.T
+    """``Phi P Phi^T + Q_d`` with ``Q_d = 0.5 (Phi D Phi^T + D) dt`` and ``D = G Qc G^T`` diagonal
+    (isotropic noise), as ``Phi (P + D dt/2) Phi^T + D dt/2``; over Phi's nonzero entries, on one
+    triangle (symmetric)."""
+    M = P.copy()
     for i in range(15):
-        for j in range(15):
+        M[i, i] += 0.5 * dt * gqg_diag[i]
+    T = _phi_times(phi, M)
+    out = np.empty((15, 15))
+    for i in range(15):
+        for j in range(i, 15):
             s = 0.0
-            for m in range(15):
-                s += phi[i, m] * gqg_diag[m] * phi[j, m]
-            pp[i, j] += 0.5 * s * dt
-        pp[i, i] += 0.5 * gqg_diag[i] * dt
-    return 0.5 * (pp + pp.T)
+            for q in range(_PHI_NNZ[j]):
+                c = _PHI_COLS[j, q]
+                s += T[i, c] * phi[j, c]
+            out[i, j] = s
+        out[i, i] += 0.5 * dt * gqg_diag[i]
+    for i in range(15):
+        for j in range(i + 1, 15):
+            out[j, i] = out[i, j]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _phi_times(phi, A):
+    """``Phi A`` over Phi's nonzero entries (A: 15 rows)."""
+    out = np.zeros((15, A.shape[1]))
+    for i in range(15):
+        for q in range(_PHI_NNZ[i]):
+            c = _PHI_COLS[i, q]
+            f = phi[i, c]
+            for j in range(A.shape[1]):
+                out[i, j] += f * A[c, j]
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -166,7 +229,7 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
         p, q, v, dth_prev, dv_prev, r0 = _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W)
         phi = _phi(r0, 0.5 * (w0 + w1), 0.5 * (f0 + f1), dt)
         P = _covariance_step(P, phi, gqg_diag, dt)
-        P_ca = phi @ P_ca
+        P_ca = _phi_times(phi, P_ca)
         t0, w0, f0 = ts[k], w1, f1
         p_out[k] = p
         q_out[k] = q
