@@ -85,17 +85,18 @@ def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _check_batch(t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray, t_last_s: float) -> np.ndarray:
-    """Finite samples after ``t_last_s``, increasing, else :class:`InputError`; returns the steps."""
-    for name, a in (("t_s", t_s), ("gyro_rad_s", gyro), ("acc_m_s2", acc)):
-        bad = ~np.isfinite(a)
-        if bad.any():
-            raise InputError(f"imu.{name}: non-finite value in sample {int(np.argwhere(bad)[0][0])} of the batch")
-    dts = np.diff(np.concatenate([[t_last_s], t_s]))
-    if (dts <= 0).any():
-        k = int(np.argmax(dts <= 0))
+_BATCH_FIELDS = ("t_s", "gyro_rad_s", "acc_m_s2")
+
+
+def _check_batch(t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray, t_last_s: float, max_gap_s: float) -> int:
+    """Finite samples after ``t_last_s``, increasing, else :class:`InputError`; returns how many
+    steps are longer than ``max_gap_s`` (compiled: :func:`uavpose.filter.kernel.check_batch`)."""
+    code, k, gaps = eskf_kernel.check_batch(t_last_s, t_s, gyro, acc, max_gap_s)
+    if code == 4:
         raise InputError(f"imu: time step must be positive at t={t_s[k]!r} s")
-    return dts
+    if code:
+        raise InputError(f"imu.{_BATCH_FIELDS[code - 1]}: non-finite value in sample {k} of the batch")
+    return gaps
 
 
 @dataclass
@@ -129,6 +130,7 @@ class Eskf:
         self._gqg_diag = noise_diagonal(self.imu)
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
+        self._no_aug = np.zeros((Idx.N, 1))  # the kernel's P_ca without augmented states
         self._rot_cache: tuple[tuple[int, ...], np.ndarray] = ((), np.array([Idx.theta.start]))
 
     # ------------------------------------------------------------ augmented states
@@ -226,28 +228,27 @@ class Eskf:
         acc = np.ascontiguousarray(acc_m_s2, dtype=float)
         if len(t_s) == 0:
             return {"p": np.empty((0, 3)), "q": np.empty((0, 4)), "v": np.empty((0, 3)), "P_diag": np.empty((0, 15))}
-        dts = _check_batch(t_s, gyro, acc, self.t_s)
+        gaps = _check_batch(t_s, gyro, acc, self.t_s, self._max_gap_s)
         n_core = Idx.N
-        P_ca = self.P[:n_core, n_core:] if self.n_aug else np.zeros((n_core, 1))
+        aug = self.n_aug > 0
+        P_ca = np.ascontiguousarray(self.P[:n_core, n_core:]) if aug else self._no_aug
         out = eskf_kernel.propagate(
-            self.x.as_vector(), self.P[:n_core, :n_core], self.prev.dtheta, self.prev.dv, self.t_s, self.gyro_rad_s,
-            self.acc_m_s2, t_s, gyro, acc, self._g_W, self._gqg_diag, np.ascontiguousarray(P_ca),
+            self.x.as_vector(), np.ascontiguousarray(self.P[:n_core, :n_core]), self.prev.dtheta,
+            self.prev.dv, self.t_s, self.gyro_rad_s, self.acc_m_s2, t_s, gyro, acc, self._g_W, self._gqg_diag, P_ca,
         )
-        xv, P_cc, dth, dv, p_out, q_out, v_out, pd_out, P_ca = out
-        if self.n_aug:
+        xv, P_cc, dth, dv, p_out, q_out, v_out, pd_out, P_ca, dist, dist_h = out
+        if aug:
             P = self.P.copy()
             P[:n_core, :n_core] = P_cc
             P[:n_core, n_core:] = P_ca
             P[n_core:, :n_core] = P_ca.T
-            steps = np.diff(np.vstack([self.x.p_WB, p_out]), axis=0)
-            dist, dist_h = float(np.sum(np.linalg.norm(steps, axis=1))), float(np.sum(np.linalg.norm(steps[:, :2], axis=1)))
             self.P = self._advance_blocks(P, Travel(float(t_s[-1] - self.t_s), dist, dist_h, p_out[-1] - self.x.p_WB))
         else:
             self.P = P_cc
         self.P = self._healthy(self.P)
         self.x = NominalState.from_vector(xv)
         self.prev = Increments(dth, dv)
-        self.imu_gaps += int((dts > self._max_gap_s).sum())
+        self.imu_gaps += gaps
         self.t_s, self.gyro_rad_s, self.acc_m_s2 = float(t_s[-1]), gyro[-1].copy(), acc[-1].copy()
         return {"p": p_out, "q": q_out, "v": v_out, "P_diag": pd_out}
 
@@ -256,6 +257,8 @@ class Eskf:
         (an eigenvalue below ``-1e-9`` of the largest): symmetrized, its eigenvalues floored at
         zero, and counted in ``covariance_repairs`` (as PX4's EKF2 fixes its covariance up). A
         clone makes P exactly singular, which is healthy."""
+        if eskf_kernel.positive_semidefinite_to_rounding(P, 0.5e-9):  # the quick, sufficient check
+            return P
         w = np.linalg.eigvalsh(P)
         if np.isfinite(w).all() and w[0] >= -1e-9 * max(w[-1], 0.0):
             return P

@@ -207,7 +207,8 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
     """Propagate the nominal state ``x`` (16: p, q, v, b_a, b_g) and ``P`` through the samples;
     ``P_ca`` (15 x a) is the cross-covariance with augmented states that stay put: ``Phi P_ca``.
 
-    Returns the final x, P, increments, per-sample p, q, v and diag(P), and the final P_ca.
+    Returns the final x, P, increments, per-sample p, q, v and diag(P), the final P_ca, and the
+    distance the body travelled and its horizontal part (the sums of the steps' lengths).
     """
     n = ts.shape[0]
     p, q, v = x[0:3].copy(), x[3:7].copy(), x[7:10].copy()
@@ -222,11 +223,16 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
     q_out = np.empty((n, 4))
     v_out = np.empty((n, 3))
     pd_out = np.empty((n, 15))
+    dist, dist_h = 0.0, 0.0
     for k in range(n):
         dt = ts[k] - t0
         w1 = ws[k] - bg
         f1 = fs[k] - ba
+        p_old = p
         p, q, v, dth_prev, dv_prev, r0 = _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W)
+        d0, d1, d2 = p[0] - p_old[0], p[1] - p_old[1], p[2] - p_old[2]
+        dist += np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        dist_h += np.sqrt(d0 * d0 + d1 * d1)
         phi = _phi(r0, 0.5 * (w0 + w1), 0.5 * (f0 + f1), dt)
         P = _covariance_step(P, phi, gqg_diag, dt)
         P_ca = _phi_times(phi, P_ca)
@@ -236,4 +242,56 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
         v_out[k] = v
         for i in range(15):
             pd_out[k, i] = P[i, i]
-    return _pack(p, q, v, ba, bg), P, dth_prev, dv_prev, p_out, q_out, v_out, pd_out, P_ca
+    return _pack(p, q, v, ba, bg), P, dth_prev, dv_prev, p_out, q_out, v_out, pd_out, P_ca, dist, dist_h
+
+
+@njit(cache=True)
+def check_batch(t_last, ts, ws, fs, max_gap_s):
+    """The batch's samples checked before anything changes: ``(code, k, gaps)`` with ``code`` 0
+    (valid), 1, 2, 3 (a non-finite time, gyro or acc value, first in sample ``k``) or 4 (the time
+    step to sample ``k`` not positive), and ``gaps`` the steps longer than ``max_gap_s``."""
+    n = ts.shape[0]
+    for k in range(n):
+        if not np.isfinite(ts[k]):
+            return 1, k, 0
+    for code, a in ((2, ws), (3, fs)):
+        for k in range(n):
+            for j in range(a.shape[1]):
+                if not np.isfinite(a[k, j]):
+                    return code, k, 0
+    gaps = 0
+    t0 = t_last
+    for k in range(n):
+        dt = ts[k] - t0
+        if not dt > 0.0:
+            return 4, k, 0
+        if dt > max_gap_s:
+            gaps += 1
+        t0 = ts[k]
+    return 0, 0, gaps
+
+
+@njit(cache=True)
+def positive_semidefinite_to_rounding(P, rel):
+    """True when ``P + c I`` has a Cholesky factor, ``c = rel * max(diag P)``: then the smallest
+    eigenvalue of P is above ``-c``, and ``c`` is at most ``rel`` times the largest (a cheap,
+    sufficient check; False says only "look closer"). Reads P's lower triangle."""
+    n = P.shape[0]
+    c = 0.0
+    for i in range(n):
+        c = max(c, P[i, i])
+    c *= rel
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = P[j, j] + c
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            s = P[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    return True
