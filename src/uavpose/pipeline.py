@@ -292,7 +292,8 @@ def measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
         return []
     t, kind, row = np.concatenate(t_parts), np.concatenate(kinds), np.concatenate(rows)
     order = np.lexsort((row, kind, t))
-    return [MeasurementEvent(ti, EventKind(ki), ri)
+    kinds_by_value = tuple(EventKind)  # indexed by value: EventKind(k) per event costs a lookup each
+    return [MeasurementEvent(ti, kinds_by_value[ki], ri)
             for ti, ki, ri in zip(t[order].tolist(), kind[order].tolist(), row[order].tolist())]
 
 

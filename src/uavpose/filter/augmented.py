@@ -221,8 +221,11 @@ def _path_scale_step(block: AugBlock, travel: Travel) -> tuple[np.ndarray, np.nd
     q = block.process.q_psd * travel.dt_s
     Ab = np.eye(4)
     Ab[:3, 3] = d
-    Qb = q * np.block([[np.outer(d, d) / 3.0, d[:, None] / 2.0], [d[None, :] / 2.0, np.ones((1, 1))]])
-    return Ab, Qb
+    Qb = np.empty((4, 4))  # filled directly (np.block costs more than the rest of the step)
+    Qb[:3, :3] = np.outer(d, d) / 3.0
+    Qb[:3, 3] = Qb[3, :3] = d / 2.0
+    Qb[3, 3] = 1.0
+    return Ab, q * Qb
 
 
 def _markov_argument(gm: GaussMarkov, travel: Travel) -> float:
@@ -253,24 +256,22 @@ def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.
     ``A_b`` (nominal and covariance) and gains its ``Q_b``. ``P``'s core-augmented block has been
     propagated by the core's Phi already."""
     n = Idx.N
-    m = P.shape[0] - n
     P = P.copy()
-    P[n:, n:] += np.diag(random_walk_psd(blocks)) * travel.dt_s
+    aug = np.arange(n, P.shape[0])
+    P[aug, aug] += random_walk_psd(blocks) * travel.dt_s
     steps = block_steps(blocks, travel)
-    if not steps:
-        return P, dict(values)
-    A = np.eye(m)
-    Q = np.zeros((m, m))
     values = dict(values)
+    for b in blocks:  # A = blkdiag(I, A_b, ..): each moving block's rows and columns, in place
+        if b.name in steps:
+            sl = slice(b.start, b.start + b.size)
+            Ab = steps[b.name][0]
+            P[:, sl] = P[:, sl] @ Ab.T
+            P[sl, :] = Ab @ P[sl, :]
+            values[b.name] = Ab @ values[b.name]
     for b in blocks:
         if b.name in steps:
-            sl = slice(b.start - n, b.start - n + b.size)
-            Ab, Qb = steps[b.name]
-            A[sl, sl], Q[sl, sl] = Ab, Qb
-            values[b.name] = Ab @ values[b.name]
-    P[:, n:] = P[:, n:] @ A.T
-    P[n:, :] = A @ P[n:, :]
-    P[n:, n:] += Q
+            sl = slice(b.start, b.start + b.size)
+            P[sl, sl] += steps[b.name][1]
     return P, values
 
 
