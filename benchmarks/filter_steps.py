@@ -3,24 +3,40 @@
 Measures, within one run so the ratios mean something on a shared machine:
 - the compiled batch prediction (mechanization + 15x15 covariance) in steps/s;
 - the readable reference ``Eskf.predict`` in steps/s;
+- one update alone in microseconds: the 6-dimensional anchored visual pose on the map demo's
+  42-state filter and the 1-dimensional range height, by the compiled kernel, by
+  ``Eskf.update`` (the kernel and its Python around it) and by the numpy reference, and the
+  measurement models that feed it;
 - the whole pipeline on the paper-outdoor simulation (alignment, scale, every update) in IMU
   samples per second of wall time, and its real-time factor; with the white VO model (the
   default), with the demo's "markov" one (23 augmented states) and with the map demo's (27: the
-  along-track error a state too, on its own flight).
-Pinned to one core with ``taskset -c 0`` when available (run: ``python benchmarks/filter_steps.py``).
+  along-track error a state too, on its own flight); each also with every update by the numpy
+  reference (``reference_update``), in the same run;
+- memory: the peak RSS of a long simulated flight (``--flight-s``, 600 s by default, 3600 for a
+  whole hour) through the pipeline in a fresh process, per hour of flight, and what the result
+  holds (the pipeline keeps every output state in memory: one row per IMU sample).
+Pinned to one core when the OS allows it (run: ``python benchmarks/filter_steps.py``).
 """
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import logging
 import os
+import resource
+import subprocess
+import sys
 import time
 
 import numpy as np
 
-from uavpose.filter.eskf import Eskf, NominalState
 from uavpose.app.demo import DemoConfig, map_demo_config
-from uavpose.pipeline import run_pipeline
-from uavpose.sim.scenarios import simulate
+from uavpose.filter import update as kf_update
+from uavpose.filter.eskf import Eskf, NominalState
+from uavpose.models.range_height import range_height_model
+from uavpose.pipeline import run_estimator, run_pipeline
+from uavpose.sim.scenarios import default_config, simulate
 
 
 def _filter() -> Eskf:
@@ -37,9 +53,12 @@ def best_of(fn, repeats: int = 5) -> float:
     return min(times)
 
 
-def main() -> None:
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+def per_call_us(fn, n: int) -> float:
+    """Microseconds per call, the best of 5 loops of ``n`` calls."""
+    return 1e6 * best_of(lambda: [fn() for _ in range(n)], 5) / n
+
+
+def prediction() -> None:
     rng = np.random.default_rng(0)
     n = 200_000
     t = 0.005 * np.arange(1, n + 1)
@@ -55,26 +74,147 @@ def main() -> None:
             kf.predict(t[k], w[k], f[k])
 
     reference = best_of(ref, 3)
-    ds = simulate("paper-outdoor", 0)
-    run_pipeline(ds)  # warm
-    whole = best_of(lambda: run_pipeline(ds), 3)
-    dur = ds.imu.t_s[-1] - ds.imu.t_s[0]
     print(f"batch prediction (numba):  {n / batch:12,.0f} IMU steps/s")
     print(f"reference Eskf.predict:     {m / reference:12,.0f} IMU steps/s  (batch is {n / batch / (m / reference):.0f}x)")
-    print(f"whole pipeline, paper-outdoor ({len(ds.imu)} IMU samples, {len(ds.vo)} VO, {len(ds.range)} range, {len(ds.mag)} mag):")
-    print(f"                            {len(ds.imu) / whole:12,.0f} IMU samples/s, {whole:.2f} s for {dur:.0f} s of data ({dur / whole:.0f}x real time)")
-    markov = DemoConfig().estimator  # the demo's filter: 15 + 23 augmented states
-    run_pipeline(ds, markov)
-    whole_m = best_of(lambda: run_pipeline(ds, markov), 3)
-    print("the same with vision.vo_error_model 'markov' (38 states once fusing, the demo's filter):")
-    print(f"                            {len(ds.imu) / whole_m:12,.0f} IMU samples/s, {whole_m:.2f} s ({dur / whole_m:.0f}x real time)")
+
+
+def _timed_update(kf: Eskf, model: tuple, reference: bool) -> float:
+    """``Eskf.update`` in microseconds, the state put back after each (the update's own cost)."""
+    x, P, aug_x = kf.x, kf.P, dict(kf.aug_x)
+    kf.reference_update = reference
+
+    def one() -> None:
+        kf.update(*model, kind="bench", gate=False)
+        kf.x, kf.P, kf.aug_x = x, P, dict(aug_x)
+        kf.innovations.pop()
+
+    us = per_call_us(one, 300)
+    kf.reference_update = False
+    return us
+
+
+def update_alone() -> None:
     cfg = map_demo_config()
-    ds_map = simulate("paper-outdoor", 0, cfg.sim)
-    run_pipeline(ds_map, cfg.estimator)
-    whole_map = best_of(lambda: run_pipeline(ds_map, cfg.estimator), 3)
-    print("the map demo's filter (--slow-error map: 42 states once fusing):")
-    print(f"                            {len(ds_map.imu) / whole_map:12,.0f} IMU samples/s, {whole_map:.2f} s "
-          f"({dur / whole_map:.0f}x real time; {whole_map / whole_m:.2f} of the markov run's time)")
+    ds = simulate("paper-outdoor", 0, cfg.sim)
+    _, est = run_estimator(ds, cfg.estimator)
+    kf, errors = est.kf, est.vision.errors
+    p_VC, R_VC = ds.vo.p_VC[-1], est.vision.first.R_VC
+    vo = lambda: errors.measurement(kf, p_VC, R_VC, est.vision.first.p_VC)  # noqa: E731
+    rh = lambda: range_height_model(kf.x, 5.0, ds.calib.T_BR, est.range.ground_z_m, 0.05)  # noqa: E731
+    n = kf.P.shape[0]
+    print(f"one update on the map demo's {n}-state filter, microseconds per call:")
+    for name, model_fn in (("visual pose (6-dim)", vo), ("range height (1-dim)", rh)):
+        r, H, R = model_fn()
+        r, H, R = np.atleast_1d(np.asarray(r, float)), np.ascontiguousarray(H, float), np.ascontiguousarray(R, float)
+        rot = kf.rotation_starts()
+        kernel = per_call_us(lambda: kf_update.joseph_update(kf.P, r, H, R, np.inf, rot), 1000)
+        ref = per_call_us(lambda: kf_update.joseph_update_reference(kf.P, r, H, R, np.inf, rot), 300)
+        print(f"  {name:22s} kernel {kernel:7.1f}, Eskf.update {_timed_update(kf, (r, H, R), False):7.1f} "
+              f"(numpy reference {_timed_update(kf, (r, H, R), True):7.1f}, its routine alone {ref:7.1f}); "
+              f"the model {per_call_us(model_fn, 300):7.1f}")
+
+
+def whole_pipeline() -> None:
+    ds = simulate("paper-outdoor", 0)
+    dur = ds.imu.t_s[-1] - ds.imu.t_s[0]
+    print(f"whole pipeline, paper-outdoor ({len(ds.imu)} IMU samples, {len(ds.vo)} VO, {len(ds.range)} range, "
+          f"{len(ds.mag)} mag, {dur:.0f} s), IMU samples/s (real-time factor); with the numpy reference update:")
+    map_cfg = map_demo_config()
+    ds_map = simulate("paper-outdoor", 0, map_cfg.sim)
+    runs = (("white VO model (15 states)", ds, None), ("markov, the demo's filter (38 states)", ds, DemoConfig().estimator),
+            ("the map demo's filter (42 states)", ds_map, map_cfg.estimator))
+    for name, d, cfg in runs:
+        out = []
+        for reference in (False, True):
+            run_pipeline(d, cfg, reference_update=reference)  # warm
+            out.append(best_of(lambda: run_pipeline(d, cfg, reference_update=reference), 3))
+        print(f"  {name:38s} {len(d.imu) / out[0]:9,.0f}/s ({dur / out[0]:4.0f}x); reference {len(d.imu) / out[1]:9,.0f}/s "
+              f"({dur / out[1]:4.0f}x): {out[1] / out[0]:.2f}x the time")
+
+
+def _nbytes(obj) -> int:
+    """The bytes of the arrays in ``obj`` (a RunResult field), recursively, plus ~100 per object."""
+    if isinstance(obj, np.ndarray):
+        return obj.nbytes + 112
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return sum(_nbytes(getattr(obj, f.name)) for f in dataclasses.fields(obj)) + 100
+    if isinstance(obj, dict):
+        return sum(_nbytes(v) for v in obj.values()) + 100
+    if isinstance(obj, (tuple, list)):
+        return sum(_nbytes(v) for v in obj) + 8 * len(obj) + 56
+    return 32
+
+
+def _rss_mb(field: str) -> float:
+    """``VmRSS`` (now) or ``VmHWM`` (the peak) of this process [MB], from /proc (Linux); else the peak."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return float(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _reset_peak_rss() -> None:
+    """Linux: the peak RSS set back to the current one (``echo 5 > /proc/self/clear_refs``)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
+def memory_child(flight_s: float) -> None:
+    """In a fresh process: simulate ``flight_s`` of paper-outdoor flight, run the pipeline, print
+    the peak RSS before and after and the result's parts (read by :func:`memory`)."""
+    logging.disable(logging.WARNING)
+    run_pipeline(simulate("paper-outdoor", 0))  # numba's code loaded and the caches warm: not per flight
+    cfg = default_config("paper-outdoor")
+    cfg = dataclasses.replace(cfg, trajectory=dataclasses.replace(cfg.trajectory, duration_s=flight_s))
+    ds = simulate("paper-outdoor", 0, cfg)
+    before = _rss_mb("VmRSS")
+    _reset_peak_rss()  # the simulation's own peak is not the pipeline's
+    t0 = time.perf_counter()
+    res = run_pipeline(ds)
+    wall = time.perf_counter() - t0
+    peak = _rss_mb("VmHWM")
+    parts = {f.name: _nbytes(getattr(res, f.name)) / 2**20 for f in dataclasses.fields(res)}
+    data = sum(_nbytes(getattr(ds, f.name)) for f in dataclasses.fields(ds)) / 2**20
+    print(before, peak, wall, len(ds.imu), data, repr(parts))
+
+
+def memory(flight_s: float) -> None:
+    out = subprocess.run([sys.executable, __file__, "--memory-child", str(flight_s)], capture_output=True, text=True,
+                         check=True).stdout.split(maxsplit=5)
+    before, peak, wall, n_imu, data = (float(v) for v in out[:5])
+    parts = eval(out[5])  # noqa: S307 (our own child's repr of a dict of floats)
+    big = sorted(parts.items(), key=lambda kv: -kv[1])[:4]
+    per_h = 3600.0 / flight_s
+    print(f"memory, a {flight_s:.0f} s simulated flight ({n_imu:,.0f} IMU samples; {n_imu / wall:,.0f}/s) in a fresh process:")
+    print(f"  peak RSS {peak:.0f} MB, {before:.0f} MB of it before the pipeline (the simulated data: {data:.0f} MB of "
+          f"arrays); the pipeline adds {peak - before:.0f} MB: {(peak - before) * per_h:.0f} MB per hour of flight, "
+          f"the data {data * per_h:.0f} MB per hour")
+    print("  the result holds, MB: " + ", ".join(f"{k} {v:.1f}" for k, v in big)
+          + f" (of {sum(parts.values()):.0f}; every output row is kept: states, sigma, the INS-alone twin)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--flight-s", type=float, default=600.0, help="the memory run's flight [s] (3600: a whole hour)")
+    ap.add_argument("--memory-child", type=float, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    if args.memory_child:
+        memory_child(args.memory_child)
+        return
+    logging.disable(logging.WARNING)
+    prediction()
+    update_alone()
+    whole_pipeline()
+    memory(args.flight_s)
 
 
 if __name__ == "__main__":

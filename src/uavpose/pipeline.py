@@ -135,12 +135,14 @@ def run_pipeline(
     cfg: Config | None = None,
     align_window: tuple[float, float] | None = None,
     fixed_vo_frame: tuple[float, np.ndarray] | None = None,
+    reference_update: bool = False,
 ) -> RunResult:
     """Align, collect scale pairs, fuse; one output state per IMU sample after alignment.
 
     ``fixed_vo_frame`` = (lambda, T_WV) skips the scale phase (a calibrated VO, as the paper's
-    T_WV; also the consistency tests' matched model)."""
-    return run_estimator(ds, cfg, align_window, fixed_vo_frame)[0]
+    T_WV; also the consistency tests' matched model). ``reference_update``: every update by the
+    readable numpy routine instead of the compiled one (the same to 1e-12; benchmarks, tests)."""
+    return run_estimator(ds, cfg, align_window, fixed_vo_frame, reference_update)[0]
 
 
 def run_estimator(
@@ -148,6 +150,7 @@ def run_estimator(
     cfg: Config | None = None,
     align_window: tuple[float, float] | None = None,
     fixed_vo_frame: tuple[float, np.ndarray] | None = None,
+    reference_update: bool = False,
 ) -> tuple[RunResult, Estimator]:
     """:func:`run_pipeline`, and the estimator as the data left it (to push more samples into)."""
     cfg = cfg or Config()
@@ -158,6 +161,7 @@ def run_estimator(
     est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
                     use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
                     fixed_vo_frame=fixed_vo_frame)
+    est.kf.reference_update = reference_update
     imu = ds.imu
     k_start = int(np.searchsorted(imu.t_s, est.kf.t_s, side="right"))
     ins_alone = _ins_alone(est.kf, imu, k_start)

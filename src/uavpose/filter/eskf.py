@@ -317,7 +317,7 @@ class Eskf:
         """
         r, H, R = self._checked(r, H, R, kind)
         threshold = self.gate(len(r)) if gate else np.inf
-        rot = self._rot_starts()
+        rot = self.rotation_starts()
         if self.reference_update:
             for name, a in (("r", r), ("H", H), ("R", R)):
                 if not np.isfinite(a).all():
@@ -339,7 +339,7 @@ class Eskf:
         self.P = P
         return self._record(kind, r, S, nis, True)
 
-    def _rot_starts(self) -> np.ndarray:
+    def rotation_starts(self) -> np.ndarray:
         """The first index of every rotation error: the core's dtheta and each "rot" block."""
         key = tuple(b.start for b in self.aug if b.kind == "rot")
         if self._rot_cache[0] != key:
