@@ -127,19 +127,22 @@ def _gain_terms(P, H, R):
                 cols[nc] = c
                 nc += 1
                 break
+    HT = np.empty((nc, m))  # H's nonzero columns, transposed: the inner loops run over m outputs at once
+    for q in range(nc):
+        for a in range(m):
+            HT[q, a] = H[a, cols[q]]
     U = np.zeros((n, m))
     for i in range(n):
-        for a in range(m):
-            s = 0.0
-            for q in range(nc):
-                s += P[i, cols[q]] * H[a, cols[q]]
-            U[i, a] = s
+        for q in range(nc):
+            p = P[i, cols[q]]
+            for a in range(m):
+                U[i, a] += p * HT[q, a]
     S = np.empty((m, m))
     for a in range(m):
         for b in range(m):
             s = 0.0
             for q in range(nc):
-                s += H[a, cols[q]] * U[cols[q], b]
+                s += HT[q, a] * U[cols[q], b]
             S[a, b] = s + R[a, b]
     return U, 0.5 * (S + S.T)
 
@@ -149,21 +152,25 @@ def _joseph_expanded(P, U, K, S):
     """``P - U K^T - K U^T + K S K^T`` = ``P - U K^T + K D^T`` with ``D = K S - U`` (zero for
     the optimal gain, to rounding), on the upper triangle, mirrored."""
     n, m = P.shape[0], U.shape[1]
-    D = np.empty((n, m))
+    Dt = np.empty((m, n))  # D and K transposed: the inner loop runs along a row of the output
+    Kt = np.empty((m, n))
     for i in range(n):
         for a in range(m):
             s = -U[i, a]
             for b in range(m):
                 s += K[i, b] * S[b, a]
-            D[i, a] = s
+            Dt[a, i] = s
+            Kt[a, i] = K[i, a]
     out = np.empty((n, n))
     for i in range(n):
         for j in range(i, n):
-            s = 0.5 * (P[i, j] + P[j, i])
-            for a in range(m):
-                s += K[i, a] * D[j, a] - U[i, a] * K[j, a]
-            out[i, j] = s
-            out[j, i] = s
+            out[i, j] = 0.5 * (P[i, j] + P[j, i])
+        for a in range(m):
+            k_ia, u_ia = K[i, a], U[i, a]
+            for j in range(i, n):
+                out[i, j] += k_ia * Dt[a, j] - u_ia * Kt[a, j]
+        for j in range(i + 1, n):
+            out[j, i] = out[i, j]
     return out
 
 
