@@ -10,7 +10,12 @@ from ..config import VisionConfig
 from ..filter.augmented import Constant, GaussMarkov, PathScaleDrift, RandomWalk
 from ..filter.eskf import Eskf, Idx
 from ..geometry import quat_to_rot, skew
-from ..models.visual_pose_anchored import AlongTrack, AnchoredPoseOptions, anchored_visual_pose_model
+from ..models.visual_pose_anchored import (
+    AlongTrack,
+    AnchoredPoseOptions,
+    anchored_visual_pose_model,
+    anchored_visual_pose_model_compiled,
+)
 from .vo_frame import R_WV_from_frame
 
 
@@ -140,7 +145,8 @@ class VoErrorStates:
 
     def measurement(self, kf: Eskf, p_VC: np.ndarray, R_VC: np.ndarray,
                     p_VC0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(r, H, R) of the anchored visual pose (:mod:`uavpose.models.visual_pose_anchored`)."""
+        """(r, H, R) of the anchored visual pose (:mod:`uavpose.models.visual_pose_anchored`), by
+        its compiled form (the readable one with the filter's ``reference_update``)."""
         track = None if self.opts.track_state else self.along_track(kf)
-        return anchored_visual_pose_model(kf.x, kf.aug_x, kf.aug_slice, kf.P.shape[0], p_VC, R_VC, p_VC0,
-                                          self.T_BC, self.opts, track)
+        model = anchored_visual_pose_model if kf.reference_update else anchored_visual_pose_model_compiled
+        return model(kf.x, kf.aug_x, kf.aug_slice, kf.P.shape[0], p_VC, R_VC, p_VC0, self.T_BC, self.opts, track)

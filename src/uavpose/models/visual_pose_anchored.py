@@ -19,7 +19,9 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from ..filter import kernel_so3 as so3
 from ..filter.eskf import Idx, NominalState
+from ..filter.kernel import njit
 from ..geometry import quat_to_rot, right_jacobian, skew, so3_exp, so3_log
 
 
@@ -121,3 +123,86 @@ def _noise(R_WC: np.ndarray, opts: AnchoredPoseOptions, along_track: AlongTrack 
     R[0:3, 0:3] = R_p
     R[3:6, 3:6] = np.diag(np.square(opts.white_theta_C_rad))
     return R
+
+
+# ---------------------------------------------------------------- the same, compiled
+
+
+def anchored_visual_pose_model_compiled(
+    x: NominalState,
+    aug_x: Mapping[str, np.ndarray],
+    aug_slice: Callable[[str], slice],
+    n_states: int,
+    p_VC: np.ndarray,
+    R_VC: np.ndarray,
+    p_VC0: np.ndarray,
+    T_BC: np.ndarray,
+    opts: AnchoredPoseOptions,
+    along_track: AlongTrack | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`anchored_visual_pose_model` by a numba kernel (the tests: the same to 1e-12); what
+    the update runs per VO pose."""
+    names = ("theta_WV", "p_WC0", "lambda", "vo_slow", "vo_track", "vo_scale_path", "vo_drift_W", "vo_drift_C")
+    cols = np.array([aug_slice(k).start if k != "vo_track" or opts.track_state else -1 for k in names], dtype=np.int64)
+    t_W = np.array([aug_x["vo_track"][0], aug_x["vo_track"][1], 0.0]) if opts.track_state else np.zeros(3)
+    noise = np.zeros(12)
+    noise[0:3], noise[3:6] = np.square(opts.white_p_C_m), np.square(opts.white_theta_C_rad)
+    if along_track is not None:
+        g = opts.track_white_m * min(1.0, along_track.speed_m_s / opts.track_ref_speed_m_s)
+        noise[6], noise[7], noise[8:11], noise[11] = g * g, along_track.var_angle, along_track.u, 1.0
+    f = np.ascontiguousarray
+    return _anchored_kernel(
+        f(x.p_WB, float), f(x.q_WB, float), f(aug_x["theta_WV"], float), f(aug_x["p_WC0"], float),
+        float(aug_x["lambda"][0]), f(aug_x["vo_slow"][:3], float), f(aug_x["vo_drift_C"], float), t_W,
+        aug_x["vo_scale_path"][:3] + aug_x["vo_drift_W"], f(p_VC, float), f(R_VC, float), f(p_VC0, float),
+        f(T_BC, float), cols, n_states, opts.slow_in_map, noise)
+
+
+@njit(cache=True)
+def _anchored_kernel(p_WB, q_WB, R_WV, p0, lam, e, a_C, t_W, psi, p_VC, R_VC, p_VC0, T_BC, cols, n, slow_in_map,
+                     noise):
+    """The residual, H and R of :func:`anchored_visual_pose_model`, written out. ``cols``: the
+    first columns of theta_WV, p_WC0, lambda, vo_slow, vo_track (-1: none), vo_scale_path,
+    vo_drift_W, vo_drift_C; ``noise``: white_p^2 (3), white_theta^2 (3), the along-track g^2,
+    its angle variance, u (3) and 1 when the white along-track term applies."""
+    R_WB = so3.quat_to_rot(q_WB)
+    R_BC, p_BC = T_BC[:3, :3].copy(), T_BC[:3, 3].copy()
+    R_WC = so3.mat3(R_WB, R_BC)
+    E = R_WV if slow_in_map else R_WC
+    p_meas = p0 + lam * so3.vec3(R_WV, p_VC - p_VC0)
+    p_pred = p_WB + so3.vec3(R_WB, p_BC) + so3.vec3(E, e) + t_W + psi
+    exp_a = so3.so3_exp(a_C)
+    r = np.empty(6)
+    r[0:3] = p_meas - p_pred
+    r[3:6] = so3.so3_log(so3.mat3(so3.mat3(R_WC, exp_a).T.copy(), so3.mat3(R_WV, R_VC)))
+    H = np.zeros((6, n))
+    lever = p_BC if slow_in_map else p_BC + so3.vec3(R_BC, e)
+    H[0:3, 3:6] = -so3.mat3(R_WB, so3.skew(lever))  # the core's dtheta: Idx.theta, columns 3-5
+    H[3:6, 3:6] = so3.mat3(exp_a.T.copy(), R_BC.T.copy())
+    d_hat = so3.vec3(R_WV.T.copy(), p_pred - p0) / lam
+    H[0:3, cols[0]:cols[0] + 3] = lam * so3.mat3(R_WV, so3.skew(d_hat - e / lam if slow_in_map else d_hat))
+    H[0:3, cols[2]] = -so3.vec3(R_WV, d_hat)
+    H[0:3, cols[3]:cols[3] + 3] = E
+    H[3:6, cols[0]:cols[0] + 3] = -R_VC.T
+    H[3:6, cols[7]:cols[7] + 3] = so3.right_jacobian(a_C)
+    for i in range(3):  # the core's dp (Idx.p: columns 0-2), -p_WC0 and the position errors psi, w
+        H[i, i] = 1.0
+        H[i, cols[1] + i] = -1.0
+        H[i, cols[5] + i] = 1.0
+        H[i, cols[6] + i] = 1.0
+    if cols[4] >= 0:
+        H[0, cols[4]] = 1.0
+        H[1, cols[4] + 1] = 1.0
+    R = np.zeros((6, 6))
+    u = noise[8:11]
+    c = np.array([-u[1], u[0], 0.0])
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += R_WC[i, k] * noise[k] * R_WC[j, k]
+            if noise[11] > 0.0:
+                s += noise[6] * (u[i] * u[j] + noise[7] * c[i] * c[j])
+            R[i, j] = s
+        R[3 + i, 3 + i] = noise[3 + i]
+    return r, H, R
