@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import FilterError
 from ..geometry import quat_exp, quat_to_rot
+from . import augmented_kernel as aug_kernel
 from .state import Idx
 
 
@@ -194,12 +195,6 @@ def with_noise_frame(block: AugBlock, M: np.ndarray) -> AugBlock:
 # ---------------------------------------------------------------- the blocks between updates
 
 
-def random_walk_psd(blocks: list[AugBlock]) -> np.ndarray:
-    """The random walks' PSD per augmented component (zero for every other process)."""
-    q = [b.process.q_psd if isinstance(b.process, RandomWalk) else np.zeros(b.size) for b in blocks]
-    return np.concatenate([np.zeros(0), *q])
-
-
 def _markov_step(block: AugBlock, s: float) -> tuple[np.ndarray, np.ndarray]:
     """A Gauss-Markov block's transition over ``s`` and the noise it gains, ``P_inf - A P_inf A^T``
     (exact for a stationary process; composes over batches), turned by its noise frame."""
@@ -234,44 +229,64 @@ def _markov_argument(gm: GaussMarkov, travel: Travel) -> float:
     return travel.horizontal_distance_m if gm.per == "horizontal_distance" else travel.distance_m
 
 
-def block_steps(blocks: list[AugBlock], travel: Travel) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def block_steps(blocks: list[AugBlock], travel: Travel, compiled: bool = False) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Transition and noise ``(A_b, Q_b)`` of each block that moves over ``travel``: a
     Gauss-Markov block once its time or distance advances, a path-scale block always (its walk
-    goes on in time)."""
+    goes on in time). ``compiled``: by :mod:`uavpose.filter.augmented_kernel` (the same to 1e-12)."""
     steps = {}
     for b in blocks:
         if isinstance(b.process, GaussMarkov):
             s = _markov_argument(b.process, travel)
             if s > 0.0:
-                steps[b.name] = _markov_step(b, s)
+                steps[b.name] = _markov_step_compiled(b, s) if compiled else _markov_step(b, s)
         elif isinstance(b.process, PathScaleDrift):
-            steps[b.name] = _path_scale_step(b, travel)
+            if compiled:
+                steps[b.name] = aug_kernel.path_scale_step(b.process.q_psd, travel.dt_s,
+                                                           np.asarray(travel.disp_W, dtype=float))
+            else:
+                steps[b.name] = _path_scale_step(b, travel)
     return steps
 
 
+def _markov_step_compiled(block: AugBlock, s: float) -> tuple[np.ndarray, np.ndarray]:
+    gm = block.process
+    has_frame = block.noise_frame is not None
+    M = np.ascontiguousarray(block.noise_frame, dtype=float) if has_frame else _NO_FRAME
+    return aug_kernel.markov_step(gm.order, gm.sigma, gm.length, s, M, has_frame)
+
+
+_NO_FRAME = np.zeros((1, 1))
+
+
 def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.ndarray,
-                   travel: Travel) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                   travel: Travel, compiled: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The augmented blocks over ``travel``: returns the covariance and the nominal values after
     it. Random walks gain ``q dt``; a moving block (:func:`block_steps`) goes by its transition
     ``A_b`` (nominal and covariance) and gains its ``Q_b``. ``P``'s core-augmented block has been
-    propagated by the core's Phi already."""
-    n = Idx.N
-    P = P.copy()
-    aug = np.arange(n, P.shape[0])
-    P[aug, aug] += random_walk_psd(blocks) * travel.dt_s
-    steps = block_steps(blocks, travel)
+    propagated by the core's Phi already. ``compiled``: the steps and turns by
+    :mod:`uavpose.filter.augmented_kernel` (the same to 1e-12)."""
+    P = np.array(P, dtype=float)  # a copy, C-ordered
+    for b in blocks:
+        if isinstance(b.process, RandomWalk):
+            d = np.arange(b.start, b.start + b.size)
+            P[d, d] += b.process.q_psd * travel.dt_s
+    steps = block_steps(blocks, travel, compiled)
     values = dict(values)
     for b in blocks:  # A = blkdiag(I, A_b, ..): each moving block's rows and columns, in place
         if b.name in steps:
-            sl = slice(b.start, b.start + b.size)
-            Ab = steps[b.name][0]
-            P[:, sl] = P[:, sl] @ Ab.T
-            P[sl, :] = Ab @ P[sl, :]
+            Ab, Qb = steps[b.name]
+            if compiled:
+                aug_kernel.turn_block(P, b.start, Ab, Qb)
+            else:
+                sl = slice(b.start, b.start + b.size)
+                P[:, sl] = P[:, sl] @ Ab.T
+                P[sl, :] = Ab @ P[sl, :]
             values[b.name] = Ab @ values[b.name]
-    for b in blocks:
-        if b.name in steps:
-            sl = slice(b.start, b.start + b.size)
-            P[sl, sl] += steps[b.name][1]
+    if not compiled:
+        for b in blocks:
+            if b.name in steps:
+                sl = slice(b.start, b.start + b.size)
+                P[sl, sl] += steps[b.name][1]
     return P, values
 
 

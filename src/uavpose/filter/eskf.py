@@ -184,7 +184,7 @@ class Eskf:
         self.aug, self.aug_x = [], {}
 
     def _advance_blocks(self, P: np.ndarray, travel: Travel) -> np.ndarray:
-        P, values = advance_blocks(self.aug, self.aug_x, P, travel)
+        P, values = advance_blocks(self.aug, self.aug_x, P, travel, compiled=not self.reference_update)
         self.aug_x.update(values)
         return P
 
