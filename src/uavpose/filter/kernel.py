@@ -115,11 +115,11 @@ def _mv3(a, v):
 
 
 @njit(cache=True)
-def _phi(r, w, f, dt):
-    """Phi = I + F dt + (F dt)^2 / 2 with F of docs/design.md 3.1, filled block by block from F's
-    and F^2's nonzero blocks (``(F^2)_{p,theta} = -R[f x]``, ``_{p,ba} = -R``, ``_{theta,theta} =
-    [w x]^2``, ``_{theta,bg} = [w x]``, ``_{v,theta} = R[f x][w x]``, ``_{v,bg} = R[f x]``)."""
-    phi = np.eye(15)
+def _phi(phi, r, w, f, dt):
+    """Phi = I + F dt + (F dt)^2 / 2 with F of docs/design.md 3.1, written into ``phi`` (the
+    identity, or the last step's Phi: the same entries are set), from F's and F^2's nonzero
+    blocks (``(F^2)_{p,theta} = -R[f x]``, ``_{p,ba} = -R``, ``_{theta,theta} = [w x]^2``,
+    ``_{theta,bg} = [w x]``, ``_{v,theta} = R[f x][w x]``, ``_{v,bg} = R[f x]``)."""
     wx = _skew(w)
     rfx = _mm3(r, _skew(f))
     wx2 = _mm3(wx, wx)
@@ -127,16 +127,15 @@ def _phi(r, w, f, dt):
     h = 0.5 * dt * dt
     for i in range(3):
         phi[i, 6 + i] = dt
-        phi[3 + i, 12 + i] = -dt
         for j in range(3):
+            eye = 1.0 if i == j else 0.0
             phi[i, 3 + j] = -h * rfx[i, j]
             phi[i, 9 + j] = -h * r[i, j]
-            phi[3 + i, 3 + j] += -dt * wx[i, j] + h * wx2[i, j]
-            phi[3 + i, 12 + j] += h * wx[i, j]
+            phi[3 + i, 3 + j] = eye - dt * wx[i, j] + h * wx2[i, j]
+            phi[3 + i, 12 + j] = -dt * eye + h * wx[i, j]
             phi[6 + i, 3 + j] = -dt * rfx[i, j] + h * rfxwx[i, j]
             phi[6 + i, 9 + j] = -dt * r[i, j]
             phi[6 + i, 12 + j] = h * rfx[i, j]
-    return phi
 
 
 @njit(cache=True, inline="always")
@@ -155,15 +154,13 @@ def _mechanize(p, q, v, dth_prev, dv_prev, w0, w1, f0, f1, dt, g_W):
 
 
 @njit(cache=True, inline="always")
-def _covariance_step(P, phi, gqg_diag, dt):
-    """``Phi P Phi^T + Q_d`` with ``Q_d = 0.5 (Phi D Phi^T + D) dt`` and ``D = G Qc G^T`` diagonal
-    (isotropic noise), as ``Phi (P + D dt/2) Phi^T + D dt/2``; over Phi's nonzero entries, on one
-    triangle (symmetric)."""
-    M = P.copy()
+def _covariance_step(P, phi, gqg_diag, dt, T, out):
+    """``out <- Phi P Phi^T + Q_d`` with ``Q_d = 0.5 (Phi D Phi^T + D) dt`` and ``D = G Qc G^T``
+    diagonal (isotropic noise), as ``Phi (P + D dt/2) Phi^T + D dt/2``; over Phi's nonzero
+    entries, on one triangle (symmetric). ``P`` gets ``D dt/2`` on its diagonal; ``T`` is work."""
     for i in range(15):
-        M[i, i] += 0.5 * dt * gqg_diag[i]
-    T = _phi_times(phi, M)
-    out = np.empty((15, 15))
+        P[i, i] += 0.5 * dt * gqg_diag[i]
+    _phi_times(phi, P, T)
     for i in range(15):
         for j in range(i, 15):
             s = 0.0
@@ -175,20 +172,18 @@ def _covariance_step(P, phi, gqg_diag, dt):
     for i in range(15):
         for j in range(i + 1, 15):
             out[j, i] = out[i, j]
-    return out
 
 
 @njit(cache=True, inline="always")
-def _phi_times(phi, A):
-    """``Phi A`` over Phi's nonzero entries (A: 15 rows)."""
-    out = np.zeros((15, A.shape[1]))
+def _phi_times(phi, A, out):
+    """``out <- Phi A`` over Phi's nonzero entries (A: 15 rows)."""
+    out[:, :] = 0.0
     for i in range(15):
         for q in range(_PHI_NNZ[i]):
             c = _PHI_COLS[i, q]
             f = phi[i, c]
             for j in range(A.shape[1]):
                 out[i, j] += f * A[c, j]
-    return out
 
 
 @njit(cache=True, inline="always")
@@ -215,6 +210,8 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
     ba, bg = x[10:13].copy(), x[13:16].copy()
     P = P.copy()
     P_ca = P_ca.copy()
+    P_next, T, P_ca_next = np.empty((15, 15)), np.empty((15, 15)), np.empty_like(P_ca)  # work, swapped per step
+    phi = np.eye(15)
     dth_prev, dv_prev = prev_dth.copy(), prev_dv.copy()
     t0 = t_last
     w0 = w_last - bg
@@ -233,9 +230,11 @@ def propagate(x, P, prev_dth, prev_dv, t_last, w_last, f_last, ts, ws, fs, g_W, 
         d0, d1, d2 = p[0] - p_old[0], p[1] - p_old[1], p[2] - p_old[2]
         dist += np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         dist_h += np.sqrt(d0 * d0 + d1 * d1)
-        phi = _phi(r0, 0.5 * (w0 + w1), 0.5 * (f0 + f1), dt)
-        P = _covariance_step(P, phi, gqg_diag, dt)
-        P_ca = _phi_times(phi, P_ca)
+        _phi(phi, r0, 0.5 * (w0 + w1), 0.5 * (f0 + f1), dt)
+        _covariance_step(P, phi, gqg_diag, dt, T, P_next)
+        P, P_next = P_next, P
+        _phi_times(phi, P_ca, P_ca_next)
+        P_ca, P_ca_next = P_ca_next, P_ca
         t0, w0, f0 = ts[k], w1, f1
         p_out[k] = p
         q_out[k] = q
