@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from uavpose.filter.eskf import Idx, NominalState, inject
-from uavpose.geometry import make_pose, pose_inv, quat_to_rot, rot_to_quat, rpy_to_rot, so3_exp
-from uavpose.models.visual_pose import visual_pose_model, vo_to_world
+from uavpose.geometry import make_pose, pose_inv, quat_normalize, quat_to_rot, rot_to_quat, rpy_to_rot, so3_exp
+from uavpose.models.visual_pose import visual_pose_model, visual_pose_model_compiled, vo_to_world
 from model_jacobian import numeric_h
 
 SEED = 7
@@ -78,3 +78,14 @@ def test_vo_to_world_inverts_the_vo_frame() -> None:
     p_WC, R_WC = vo_to_world(p_VC, T_VC[:3, :3], lam, T_WV)
     np.testing.assert_allclose(p_WC, T_WC[:3, 3], atol=1e-13)
     np.testing.assert_allclose(R_WC, T_WC[:3, :3], atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_compiled_model_equals_the_model(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = NominalState(rng.normal(size=3), quat_normalize(rng.normal(size=4)), rng.normal(size=3), np.zeros(3), np.zeros(3))
+    T_BC = make_pose(so3_exp(rng.normal(size=3)), 0.1 * rng.normal(size=3))
+    args = (x, rng.normal(size=3), so3_exp(rng.normal(size=3) * (3.0 if seed == 4 else 0.1)), T_BC, 0.02, 0.01)
+    for a, b in zip(visual_pose_model(*args), visual_pose_model_compiled(*args)):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)

@@ -15,7 +15,7 @@ from ..dataset import Calibration
 from ..errors import InputError
 from ..filter.eskf import Eskf, check_unit_quaternion
 from ..geometry import quat_to_rot
-from ..models.visual_pose import visual_pose_model, vo_to_world
+from ..models.visual_pose import visual_pose_model, visual_pose_model_compiled, vo_to_world
 from .counts import StreamCounts, fuse_or_refuse
 from .scale import ScaleEstimator, ScalePair
 from .scale_pairs import ScaleFrame, ScalePairs
@@ -186,7 +186,8 @@ class VisionAiding:
             return rec
         v = self.cfg.vision
         p_WC, R_WC = vo_to_world(p_VC, R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
-        return fuse_or_refuse(kf, visual_pose_model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad),
+        model = visual_pose_model if kf.reference_update else visual_pose_model_compiled
+        return fuse_or_refuse(kf, model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad),
                               "visual_pose", counts)
 
     def _apply_scale(self, t_s: float) -> None:
