@@ -171,6 +171,7 @@ def run_estimator(
     est.counts["imu"].dropped += n_corrupt
     out = _Outputs(len(imu) - k_start)
     snapshots = _run_events(ds, est, events, out, k_start, cfg.filter.snapshot_period_s)
+    out.finish()
     t_out = imu.t_s[k_start:]
     gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
     res = RunResult(
@@ -219,7 +220,8 @@ def _count_unfused(ds: Dataset, est: Estimator, t_window_s: float) -> None:
 
 
 class _Outputs:
-    """The per-IMU-sample output arrays, filled batch by batch."""
+    """The per-IMU-sample output arrays, filled batch by batch; ``sigma`` holds the variances
+    until :meth:`finish` takes their square roots (once, not per batch)."""
 
     def __init__(self, n: int) -> None:
         self.p, self.q, self.v = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3))
@@ -228,7 +230,10 @@ class _Outputs:
     def put(self, sl: slice, o: dict[str, np.ndarray], kf: Eskf) -> None:
         self.p[sl], self.q[sl], self.v[sl] = o["p"], o["q"], o["v"]
         self.b_a[sl], self.b_g[sl] = kf.x.b_a, kf.x.b_g
-        self.sigma[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
+        self.sigma[sl] = o["P_diag"]
+
+    def finish(self) -> None:
+        np.sqrt(np.maximum(self.sigma, 0.0, out=self.sigma), out=self.sigma)
 
 
 def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out: _Outputs, k_start: int,
@@ -238,8 +243,8 @@ def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out
     imu, kf = ds.imu, est.kf
     k = k_start
     snapshots: list[tuple[float, np.ndarray, np.ndarray]] = []
-    for n_done, ev in enumerate(events):
-        k_end = int(np.searchsorted(imu.t_s, ev.t_s, side="right"))  # IMU first on ties
+    ends = np.searchsorted(imu.t_s, [ev.t_s for ev in events], side="right").tolist()  # IMU first on ties
+    for n_done, (ev, k_end) in enumerate(zip(events, ends)):
         if k_end > k:
             o = est.push_imu_batch(imu.t_s[k:k_end], imu.gyro_rad_s[k:k_end], imu.acc_m_s2[k:k_end])
             out.put(slice(k - k_start, k_end - k_start), o, kf)

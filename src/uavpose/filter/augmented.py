@@ -26,6 +26,7 @@ import numpy as np
 from ..errors import FilterError
 from ..geometry import quat_exp, quat_to_rot
 from . import augmented_kernel as aug_kernel
+from . import kernel_so3 as so3
 from .state import Idx
 
 
@@ -293,13 +294,17 @@ def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.
 # ---------------------------------------------------------------- the blocks in an update
 
 
-def inject_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], dx: np.ndarray) -> dict[str, np.ndarray]:
+def inject_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], dx: np.ndarray,
+                  compiled: bool = False) -> dict[str, np.ndarray]:
     """The blocks' nominal values with their part of ``dx`` added: ``R <- R Exp(e)`` for a
-    rotation, ``x <- x + e`` for a vector."""
+    rotation, ``x <- x + e`` for a vector. ``compiled``: the rotations by
+    :mod:`uavpose.filter.kernel_so3` (the same to 1e-12)."""
     out = dict(values)
     for b in blocks:
         e = dx[b.start:b.start + b.size]
-        if b.kind == "rot":
+        if b.kind == "rot" and compiled:
+            out[b.name] = so3.mat3(np.ascontiguousarray(values[b.name], dtype=float), so3.so3_exp(e))
+        elif b.kind == "rot":
             out[b.name] = values[b.name] @ quat_to_rot(quat_exp(e))
         else:
             out[b.name] = values[b.name] + e.reshape(values[b.name].shape)

@@ -333,9 +333,10 @@ class Eskf:
         if self.reference_update:
             self.x = inject(self.x, dx[:Idx.N])
         else:
-            self.x = NominalState.from_vector(kf_update.inject_core(self.x.as_vector(), dx))
+            xv = kf_update.inject_core(self.x.as_vector(), dx)
+            self.x = NominalState(xv[0:3], xv[3:7], xv[7:10], xv[10:13], xv[13:16])
         if self.aug:
-            self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx))
+            self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx, compiled=not self.reference_update))
         self.P = P
         return self._record(kind, r, S, nis, True)
 
