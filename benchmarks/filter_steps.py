@@ -12,6 +12,8 @@ Measures, within one run so the ratios mean something on a shared machine:
   default), with the demo's "markov" one (23 augmented states) and with the map demo's (27: the
   along-track error a state too, on its own flight); each also with every update by the numpy
   reference (``reference_update``), in the same run;
+- the start-up of a fresh process: imports, and the first compiled calls (numba's kernels are
+  cached on disk: a second run compiles nothing, tests/filter/test_numba_cache.py);
 - memory: the peak RSS of a long simulated flight (``--flight-s``, 600 s by default, 3600 for a
   whole hour) through the pipeline in a fresh process, per hour of flight, and what the result
   holds (the pipeline keeps every output state in memory: one row per IMU sample).
@@ -200,6 +202,29 @@ def memory(flight_s: float) -> None:
           + f" (of {sum(parts.values()):.0f}; every output row is kept: states, sigma, the INS-alone twin)")
 
 
+STARTUP = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from uavpose.filter.eskf import Eskf, NominalState
+from uavpose.models.visual_pose import visual_pose_model_compiled
+t1 = time.perf_counter()
+x0 = NominalState(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3), np.zeros(3))
+kf = Eskf(x0, np.eye(15) * 1e-4, 0.0, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+kf.predict_batch(np.array([0.005, 0.01]), np.zeros((2, 3)), np.tile([0.0, 0.0, 9.81], (2, 1)))
+kf.update(*visual_pose_model_compiled(kf.x, np.zeros(3), np.eye(3), np.eye(4), 0.01, 0.01), kind="vo")
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def startup() -> None:
+    """A fresh process twice: the first kernels' calls (numba's disk cache loaded, or compiled)."""
+    runs = [subprocess.run([sys.executable, "-c", STARTUP], capture_output=True, text=True, check=True).stdout.split()
+            for _ in range(2)]
+    print("start-up of a fresh process (the second: every kernel from numba's disk cache): "
+          + "; ".join(f"imports {float(a):.2f} s, first prediction and update {float(b):.2f} s" for a, b in runs))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flight-s", type=float, default=600.0, help="the memory run's flight [s] (3600: a whole hour)")
@@ -211,6 +236,7 @@ def main() -> None:
         memory_child(args.memory_child)
         return
     logging.disable(logging.WARNING)
+    startup()
     prediction()
     update_alone()
     whole_pipeline()
