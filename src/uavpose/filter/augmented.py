@@ -198,7 +198,12 @@ def with_noise_frame(block: AugBlock, M: np.ndarray) -> AugBlock:
 
 def _markov_step(block: AugBlock, s: float) -> tuple[np.ndarray, np.ndarray]:
     """A Gauss-Markov block's transition over ``s`` and the noise it gains, ``P_inf - A P_inf A^T``
-    (exact for a stationary process; composes over batches), turned by its noise frame."""
+    (exact for a stationary process; composes over batches), turned by its noise frame.
+
+    Computed by numpy on the compiled path too: over a tiny ``s`` (a hover) it is a difference
+    of nearly equal numbers, and its rounding decides whether the variance of a state cloned
+    with none (some 1e-17) comes out positive; an update that leaves a variance <= 0 is refused.
+    Other arithmetic would move those rounding-level decisions, and the results with them."""
     gm = block.process
     Ab, Pinf = markov_transition(gm.order, gm.sigma, gm.length, s)
     Qb = Pinf - Ab @ Pinf @ Ab.T
@@ -233,13 +238,14 @@ def _markov_argument(gm: GaussMarkov, travel: Travel) -> float:
 def block_steps(blocks: list[AugBlock], travel: Travel, compiled: bool = False) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Transition and noise ``(A_b, Q_b)`` of each block that moves over ``travel``: a
     Gauss-Markov block once its time or distance advances, a path-scale block always (its walk
-    goes on in time). ``compiled``: by :mod:`uavpose.filter.augmented_kernel` (the same to 1e-12)."""
+    goes on in time). ``compiled``: the path-scale step by :mod:`uavpose.filter.augmented_kernel`
+    (the same to 1e-12)."""
     steps = {}
     for b in blocks:
         if isinstance(b.process, GaussMarkov):
             s = _markov_argument(b.process, travel)
-            if s > 0.0:
-                steps[b.name] = _markov_step_compiled(b, s) if compiled else _markov_step(b, s)
+            if s > 0.0:  # numpy on both paths: see _markov_step
+                steps[b.name] = _markov_step(b, s)
         elif isinstance(b.process, PathScaleDrift):
             if compiled:
                 steps[b.name] = aug_kernel.path_scale_step(b.process.q_psd, travel.dt_s,
@@ -247,16 +253,6 @@ def block_steps(blocks: list[AugBlock], travel: Travel, compiled: bool = False) 
             else:
                 steps[b.name] = _path_scale_step(b, travel)
     return steps
-
-
-def _markov_step_compiled(block: AugBlock, s: float) -> tuple[np.ndarray, np.ndarray]:
-    gm = block.process
-    has_frame = block.noise_frame is not None
-    M = np.ascontiguousarray(block.noise_frame, dtype=float) if has_frame else _NO_FRAME
-    return aug_kernel.markov_step(gm.order, gm.sigma, gm.length, s, M, has_frame)
-
-
-_NO_FRAME = np.zeros((1, 1))
 
 
 def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.ndarray,
