@@ -1,7 +1,8 @@
-"""The augmented blocks' compiled steps (uavpose.filter.augmented_kernel) against the readable
-ones: every process (random walk, Gauss-Markov of order 1 and 2 in time, distance and horizontal
-distance, with and without a noise frame, path-scale drift) gives the same covariance and
-nominal values to 1e-12."""
+"""The augmented blocks' compiled path (uavpose.filter.augmented_kernel: the path-scale step and
+each block's turn; the Gauss-Markov noise is numpy on both) against the readable one: every
+process (random walk, Gauss-Markov of order 1 and 2 in time, distance and horizontal distance,
+with and without a noise frame, path-scale drift) gives the same covariance and nominal values
+to 1e-12."""
 
 from __future__ import annotations
 
