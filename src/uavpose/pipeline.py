@@ -139,12 +139,14 @@ def run_pipeline(
     cfg: Config | None = None,
     align_window: tuple[float, float] | StaticWindow | None = None,
     fixed_vo_frame: tuple[float, np.ndarray] | None = None,
+    reference_update: bool = False,
 ) -> RunResult:
     """Align, collect scale pairs, fuse; one output state per IMU sample after alignment.
 
     ``fixed_vo_frame`` = (lambda, T_WV) skips the scale phase (a calibrated VO, as the paper's
-    T_WV; also the consistency tests' matched model)."""
-    return run_estimator(ds, cfg, align_window, fixed_vo_frame)[0]
+    T_WV; also the consistency tests' matched model). ``reference_update``: every update by the
+    readable numpy routine instead of the compiled one (the same to 1e-12; benchmarks, tests)."""
+    return run_estimator(ds, cfg, align_window, fixed_vo_frame, reference_update)[0]
 
 
 def run_estimator(
@@ -152,6 +154,7 @@ def run_estimator(
     cfg: Config | None = None,
     align_window: tuple[float, float] | StaticWindow | None = None,
     fixed_vo_frame: tuple[float, np.ndarray] | None = None,
+    reference_update: bool = False,
 ) -> tuple[RunResult, Estimator]:
     """:func:`run_pipeline`, and the estimator as the data left it (to push more samples into)."""
     cfg = cfg or Config()
@@ -161,6 +164,7 @@ def run_estimator(
     est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
                     use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
                     fixed_vo_frame=fixed_vo_frame)
+    est.kf.reference_update = reference_update
     imu = ds.imu
     k_start = int(np.searchsorted(imu.t_s, est.kf.t_s, side="right"))
     ins_alone = _ins_alone(est.kf, imu, k_start)
@@ -170,6 +174,7 @@ def run_estimator(
     est.counts["imu"].dropped += n_corrupt
     out = _Outputs(len(imu) - k_start)
     snapshots = _run_events(ds, est, events, out, k_start, cfg.filter.snapshot_period_s)
+    out.finish()
     t_out = imu.t_s[k_start:]
     gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
     res = RunResult(
@@ -218,7 +223,8 @@ def _count_unfused(ds: Dataset, est: Estimator, t_window_s: float) -> None:
 
 
 class _Outputs:
-    """The per-IMU-sample output arrays, filled batch by batch."""
+    """The per-IMU-sample output arrays, filled batch by batch; ``sigma`` holds the variances
+    until :meth:`finish` takes their square roots (once, not per batch)."""
 
     def __init__(self, n: int) -> None:
         self.p, self.q, self.v = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3))
@@ -227,7 +233,10 @@ class _Outputs:
     def put(self, sl: slice, o: dict[str, np.ndarray], kf: Eskf) -> None:
         self.p[sl], self.q[sl], self.v[sl] = o["p"], o["q"], o["v"]
         self.b_a[sl], self.b_g[sl] = kf.x.b_a, kf.x.b_g
-        self.sigma[sl] = np.sqrt(np.maximum(o["P_diag"], 0.0))
+        self.sigma[sl] = o["P_diag"]
+
+    def finish(self) -> None:
+        np.sqrt(np.maximum(self.sigma, 0.0, out=self.sigma), out=self.sigma)
 
 
 def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out: _Outputs, k_start: int,
@@ -237,8 +246,8 @@ def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out
     imu, kf = ds.imu, est.kf
     k = k_start
     snapshots: list[tuple[float, np.ndarray, np.ndarray]] = []
-    for n_done, ev in enumerate(events):
-        k_end = int(np.searchsorted(imu.t_s, ev.t_s, side="right"))  # IMU first on ties
+    ends = np.searchsorted(imu.t_s, [ev.t_s for ev in events], side="right").tolist()  # IMU first on ties
+    for n_done, (ev, k_end) in enumerate(zip(events, ends)):
         if k_end > k:
             o = est.push_imu_batch(imu.t_s[k:k_end], imu.gyro_rad_s[k:k_end], imu.acc_m_s2[k:k_end])
             out.put(slice(k - k_start, k_end - k_start), o, kf)
@@ -295,7 +304,8 @@ def measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
         return []
     t, kind, row = np.concatenate(t_parts), np.concatenate(kinds), np.concatenate(rows)
     order = np.lexsort((row, kind, t))
-    return [MeasurementEvent(ti, EventKind(ki), ri)
+    kinds_by_value = tuple(EventKind)  # indexed by value: EventKind(k) per event costs a lookup each
+    return [MeasurementEvent(ti, kinds_by_value[ki], ri)
             for ti, ki, ri in zip(t[order].tolist(), kind[order].tolist(), row[order].tolist())]
 
 

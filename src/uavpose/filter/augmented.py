@@ -22,10 +22,11 @@ from dataclasses import dataclass, replace
 from typing import Literal, Union
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import FilterError
-from ..geometry import quat_exp, quat_to_rot, skew
+from ..geometry import quat_exp, quat_to_rot
+from . import augmented_kernel as aug_kernel
+from . import kernel_so3 as so3
 from .state import Idx
 
 
@@ -195,15 +196,14 @@ def with_noise_frame(block: AugBlock, M: np.ndarray) -> AugBlock:
 # ---------------------------------------------------------------- the blocks between updates
 
 
-def random_walk_psd(blocks: list[AugBlock]) -> np.ndarray:
-    """The random walks' PSD per augmented component (zero for every other process)."""
-    q = [b.process.q_psd if isinstance(b.process, RandomWalk) else np.zeros(b.size) for b in blocks]
-    return np.concatenate([np.zeros(0), *q])
-
-
 def _markov_step(block: AugBlock, s: float) -> tuple[np.ndarray, np.ndarray]:
     """A Gauss-Markov block's transition over ``s`` and the noise it gains, ``P_inf - A P_inf A^T``
-    (exact for a stationary process; composes over batches), turned by its noise frame."""
+    (exact for a stationary process; composes over batches), turned by its noise frame.
+
+    Computed by numpy on the compiled path too: over a tiny ``s`` (a hover) it is a difference
+    of nearly equal numbers, and its rounding decides whether the variance of a state cloned
+    with none (some 1e-17) comes out positive; an update that leaves a variance <= 0 is refused.
+    Other arithmetic would move those rounding-level decisions, and the results with them."""
     gm = block.process
     Ab, Pinf = markov_transition(gm.order, gm.sigma, gm.length, s)
     Qb = Pinf - Ab @ Pinf @ Ab.T
@@ -222,8 +222,11 @@ def _path_scale_step(block: AugBlock, travel: Travel) -> tuple[np.ndarray, np.nd
     q = block.process.q_psd * travel.dt_s
     Ab = np.eye(4)
     Ab[:3, 3] = d
-    Qb = q * np.block([[np.outer(d, d) / 3.0, d[:, None] / 2.0], [d[None, :] / 2.0, np.ones((1, 1))]])
-    return Ab, Qb
+    Qb = np.empty((4, 4))  # filled directly (np.block costs more than the rest of the step)
+    Qb[:3, :3] = np.outer(d, d) / 3.0
+    Qb[:3, 3] = Qb[3, :3] = d / 2.0
+    Qb[3, 3] = 1.0
+    return Ab, q * Qb
 
 
 def _markov_argument(gm: GaussMarkov, travel: Travel) -> float:
@@ -232,70 +235,72 @@ def _markov_argument(gm: GaussMarkov, travel: Travel) -> float:
     return travel.horizontal_distance_m if gm.per == "horizontal_distance" else travel.distance_m
 
 
-def block_steps(blocks: list[AugBlock], travel: Travel) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def block_steps(blocks: list[AugBlock], travel: Travel, compiled: bool = False) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Transition and noise ``(A_b, Q_b)`` of each block that moves over ``travel``: a
     Gauss-Markov block once its time or distance advances, a path-scale block always (its walk
-    goes on in time)."""
+    goes on in time). ``compiled``: the path-scale step by :mod:`uavpose.filter.augmented_kernel`
+    (the same to 1e-12)."""
     steps = {}
     for b in blocks:
         if isinstance(b.process, GaussMarkov):
             s = _markov_argument(b.process, travel)
-            if s > 0.0:
+            if s > 0.0:  # numpy on both paths: see _markov_step
                 steps[b.name] = _markov_step(b, s)
         elif isinstance(b.process, PathScaleDrift):
-            steps[b.name] = _path_scale_step(b, travel)
+            if compiled:
+                steps[b.name] = aug_kernel.path_scale_step(b.process.q_psd, travel.dt_s,
+                                                           np.asarray(travel.disp_W, dtype=float))
+            else:
+                steps[b.name] = _path_scale_step(b, travel)
     return steps
 
 
 def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.ndarray,
-                   travel: Travel) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                   travel: Travel, compiled: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The augmented blocks over ``travel``: returns the covariance and the nominal values after
     it. Random walks gain ``q dt``; a moving block (:func:`block_steps`) goes by its transition
     ``A_b`` (nominal and covariance) and gains its ``Q_b``. ``P``'s core-augmented block has been
-    propagated by the core's Phi already."""
-    n = Idx.N
-    m = P.shape[0] - n
-    P = P.copy()
-    P[n:, n:] += np.diag(random_walk_psd(blocks)) * travel.dt_s
-    steps = block_steps(blocks, travel)
-    if not steps:
-        return P, dict(values)
-    A = np.eye(m)
-    Q = np.zeros((m, m))
-    values = dict(values)
+    propagated by the core's Phi already. ``compiled``: the steps and turns by
+    :mod:`uavpose.filter.augmented_kernel` (the same to 1e-12)."""
+    P = np.array(P, dtype=float)  # a copy, C-ordered
     for b in blocks:
+        if isinstance(b.process, RandomWalk):
+            d = np.arange(b.start, b.start + b.size)
+            P[d, d] += b.process.q_psd * travel.dt_s
+    steps = block_steps(blocks, travel, compiled)
+    values = dict(values)
+    for b in blocks:  # A = blkdiag(I, A_b, ..): each moving block's rows and columns, in place
         if b.name in steps:
-            sl = slice(b.start - n, b.start - n + b.size)
             Ab, Qb = steps[b.name]
-            A[sl, sl], Q[sl, sl] = Ab, Qb
+            if compiled:
+                aug_kernel.turn_block(P, b.start, Ab, Qb)
+            else:
+                sl = slice(b.start, b.start + b.size)
+                P[:, sl] = P[:, sl] @ Ab.T
+                P[sl, :] = Ab @ P[sl, :]
             values[b.name] = Ab @ values[b.name]
-    P[:, n:] = P[:, n:] @ A.T
-    P[n:, :] = A @ P[n:, :]
-    P[n:, n:] += Q
+    if not compiled:
+        for b in blocks:
+            if b.name in steps:
+                sl = slice(b.start, b.start + b.size)
+                P[sl, sl] += steps[b.name][1]
     return P, values
 
 
 # ---------------------------------------------------------------- the blocks in an update
 
 
-def reset_jacobian_full(core: np.ndarray, blocks: list[AugBlock], dx: np.ndarray) -> np.ndarray:
-    """The reset Jacobian of the whole error state: the core's ``core`` (15x15), ``I`` for a
-    vector block, ``I - [e x]/2`` for a rotation block (docs/design.md 3.3 step 5)."""
-    J = scipy.linalg.block_diag(core, np.eye(dx.size - Idx.N))
-    for b in blocks:
-        if b.kind == "rot":
-            sl = slice(b.start, b.start + 3)
-            J[sl, sl] = np.eye(3) - 0.5 * skew(dx[sl])
-    return J
-
-
-def inject_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], dx: np.ndarray) -> dict[str, np.ndarray]:
+def inject_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], dx: np.ndarray,
+                  compiled: bool = False) -> dict[str, np.ndarray]:
     """The blocks' nominal values with their part of ``dx`` added: ``R <- R Exp(e)`` for a
-    rotation, ``x <- x + e`` for a vector."""
+    rotation, ``x <- x + e`` for a vector. ``compiled``: the rotations by
+    :mod:`uavpose.filter.kernel_so3` (the same to 1e-12)."""
     out = dict(values)
     for b in blocks:
         e = dx[b.start:b.start + b.size]
-        if b.kind == "rot":
+        if b.kind == "rot" and compiled:
+            out[b.name] = so3.mat3(np.ascontiguousarray(values[b.name], dtype=float), so3.so3_exp(e))
+        elif b.kind == "rot":
             out[b.name] = values[b.name] @ quat_to_rot(quat_exp(e))
         else:
             out[b.name] = values[b.name] + e.reshape(values[b.name].shape)

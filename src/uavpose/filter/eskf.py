@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from scipy.stats import chi2
 
 from . import kernel as eskf_kernel
+from . import update as kf_update
 from ..config import ImuConfig
 from ..errors import FilterError, InputError
 from .augmented import (
@@ -29,7 +29,6 @@ from .augmented import (
     reclone_covariance,
     inject_blocks,
     new_block,
-    reset_jacobian_full,
     with_noise_frame,
 )
 from .ins import Increments, InsState, ins_step
@@ -68,6 +67,15 @@ def update_counts(innovations) -> dict[str, dict[str, int]]:
     return out
 
 
+_REFUSALS = {
+    kf_update.NOT_POSITIVE_DEFINITE: "innovation covariance S is not positive definite",
+    kf_update.INVALID_COVARIANCE: "update produced an invalid covariance",
+    kf_update.NON_FINITE_RESIDUAL: "non-finite r",
+    kf_update.NON_FINITE_H: "non-finite H",
+    kf_update.NON_FINITE_R: "non-finite R",
+}
+
+
 def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     if a.shape != (3,):
@@ -77,17 +85,18 @@ def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _check_batch(t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray, t_last_s: float) -> np.ndarray:
-    """Finite samples after ``t_last_s``, increasing, else :class:`InputError`; returns the steps."""
-    for name, a in (("t_s", t_s), ("gyro_rad_s", gyro), ("acc_m_s2", acc)):
-        bad = ~np.isfinite(a)
-        if bad.any():
-            raise InputError(f"imu.{name}: non-finite value in sample {int(np.argwhere(bad)[0][0])} of the batch")
-    dts = np.diff(np.concatenate([[t_last_s], t_s]))
-    if (dts <= 0).any():
-        k = int(np.argmax(dts <= 0))
+_BATCH_FIELDS = ("t_s", "gyro_rad_s", "acc_m_s2")
+
+
+def _check_batch(t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray, t_last_s: float, max_gap_s: float) -> int:
+    """Finite samples after ``t_last_s``, increasing, else :class:`InputError`; returns how many
+    steps are longer than ``max_gap_s`` (compiled: :func:`uavpose.filter.kernel.check_batch`)."""
+    code, k, gaps = eskf_kernel.check_batch(t_last_s, t_s, gyro, acc, max_gap_s)
+    if code == 4:
         raise InputError(f"imu: time step must be positive at t={t_s[k]!r} s")
-    return dts
+    if code:
+        raise InputError(f"imu.{_BATCH_FIELDS[code - 1]}: non-finite value in sample {k} of the batch")
+    return gaps
 
 
 @dataclass
@@ -108,6 +117,7 @@ class Eskf:
     covariance_repairs: int = 0  # predictions whose covariance was repaired (:meth:`_healthy`)
     aug: list[AugBlock] = field(default_factory=list, init=False)  # states after the 15 core ones (Eskf.add_block)
     aug_x: dict[str, np.ndarray] = field(default_factory=dict, init=False)  # their nominal values (3x3 for "rot")
+    reference_update: bool = field(default=False, init=False)  # update by the numpy reference (benchmarks, tests)
 
     def __post_init__(self) -> None:
         check_unit_quaternion(self.x.q_WB, "state.q_WB")
@@ -120,6 +130,8 @@ class Eskf:
         self._gqg_diag = noise_diagonal(self.imu)
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
+        self._no_aug = np.zeros((Idx.N, 1))  # the kernel's P_ca without augmented states
+        self._rot_cache: tuple[tuple[int, ...], np.ndarray] = ((), np.array([Idx.theta.start]))
 
     # ------------------------------------------------------------ augmented states
 
@@ -172,7 +184,7 @@ class Eskf:
         self.aug, self.aug_x = [], {}
 
     def _advance_blocks(self, P: np.ndarray, travel: Travel) -> np.ndarray:
-        P, values = advance_blocks(self.aug, self.aug_x, P, travel)
+        P, values = advance_blocks(self.aug, self.aug_x, P, travel, compiled=not self.reference_update)
         self.aug_x.update(values)
         return P
 
@@ -216,28 +228,27 @@ class Eskf:
         acc = np.ascontiguousarray(acc_m_s2, dtype=float)
         if len(t_s) == 0:
             return {"p": np.empty((0, 3)), "q": np.empty((0, 4)), "v": np.empty((0, 3)), "P_diag": np.empty((0, 15))}
-        dts = _check_batch(t_s, gyro, acc, self.t_s)
+        gaps = _check_batch(t_s, gyro, acc, self.t_s, self._max_gap_s)
         n_core = Idx.N
-        P_ca = self.P[:n_core, n_core:] if self.n_aug else np.zeros((n_core, 1))
+        aug = self.n_aug > 0
+        P_ca = np.ascontiguousarray(self.P[:n_core, n_core:]) if aug else self._no_aug
         out = eskf_kernel.propagate(
-            self.x.as_vector(), self.P[:n_core, :n_core], self.prev.dtheta, self.prev.dv, self.t_s, self.gyro_rad_s,
-            self.acc_m_s2, t_s, gyro, acc, self._g_W, self._gqg_diag, np.ascontiguousarray(P_ca),
+            self.x.as_vector(), np.ascontiguousarray(self.P[:n_core, :n_core]), self.prev.dtheta,
+            self.prev.dv, self.t_s, self.gyro_rad_s, self.acc_m_s2, t_s, gyro, acc, self._g_W, self._gqg_diag, P_ca,
         )
-        xv, P_cc, dth, dv, p_out, q_out, v_out, pd_out, P_ca = out
-        if self.n_aug:
+        xv, P_cc, dth, dv, p_out, q_out, v_out, pd_out, P_ca, dist, dist_h = out
+        if aug:
             P = self.P.copy()
             P[:n_core, :n_core] = P_cc
             P[:n_core, n_core:] = P_ca
             P[n_core:, :n_core] = P_ca.T
-            steps = np.diff(np.vstack([self.x.p_WB, p_out]), axis=0)
-            dist, dist_h = float(np.sum(np.linalg.norm(steps, axis=1))), float(np.sum(np.linalg.norm(steps[:, :2], axis=1)))
             self.P = self._advance_blocks(P, Travel(float(t_s[-1] - self.t_s), dist, dist_h, p_out[-1] - self.x.p_WB))
         else:
             self.P = P_cc
         self.P = self._healthy(self.P)
         self.x = NominalState.from_vector(xv)
         self.prev = Increments(dth, dv)
-        self.imu_gaps += int((dts > self._max_gap_s).sum())
+        self.imu_gaps += gaps
         self.t_s, self.gyro_rad_s, self.acc_m_s2 = float(t_s[-1]), gyro[-1].copy(), acc[-1].copy()
         return {"p": p_out, "q": q_out, "v": v_out, "P_diag": pd_out}
 
@@ -246,6 +257,8 @@ class Eskf:
         (an eigenvalue below ``-1e-9`` of the largest): symmetrized, its eigenvalues floored at
         zero, and counted in ``covariance_repairs`` (as PX4's EKF2 fixes its covariance up). A
         clone makes P exactly singular, which is healthy."""
+        if eskf_kernel.positive_semidefinite_to_rounding(P, 0.5e-9):  # the quick, sufficient check
+            return P
         w = np.linalg.eigvalsh(P)
         if np.isfinite(w).all() and w[0] >= -1e-9 * max(w[-1], 0.0):
             return P
@@ -273,20 +286,15 @@ class Eskf:
         return self._gate_cache[dof]
 
     def _checked(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``r``, ``H`` (a model of the core states only padded with zeros) and ``R`` as float
-        arrays that fit the filter and are finite, else :class:`FilterError`."""
+        """``r``, ``H`` (n columns, or the core's 15: the rest zero) and ``R`` as float arrays
+        that fit the filter, else :class:`FilterError` (their values are checked by the update)."""
         r = np.atleast_1d(np.asarray(r, dtype=float))
         H = np.atleast_2d(np.asarray(H, dtype=float))
         R = np.atleast_2d(np.asarray(R, dtype=float))
         m = len(r)
         n = self.P.shape[0]
-        if H.shape == (m, Idx.N) and n > Idx.N:
-            H = np.hstack([H, np.zeros((m, n - Idx.N))])
-        if H.shape != (m, n) or R.shape != (m, m):
+        if r.ndim != 1 or H.shape not in ((m, n), (m, Idx.N)) or R.shape != (m, m):
             raise FilterError(f"{kind}: shapes r {r.shape}, H {H.shape}, R {R.shape} do not fit")
-        for name, a in (("r", r), ("H", H), ("R", R)):
-            if not np.isfinite(a).all():
-                raise FilterError(f"{kind}: non-finite {name}")
         return r, H, R
 
     @property
@@ -300,33 +308,41 @@ class Eskf:
         return rec
 
     def update(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str, gate: bool = True) -> Innovation:
-        """Gate, Joseph-form update, inject, reset (docs/design.md 3.3; P31-P33).
+        """Gate, Joseph-form update, inject, reset (docs/design.md 3.3; P31-P33), by the compiled
+        :func:`uavpose.filter.update.joseph_update` (``reference_update``: by the readable numpy
+        routine, the same to 1e-12).
 
-        Refuses non-finite inputs or a non-positive-definite ``S`` with :class:`FilterError`
-        before anything in the state changes.
+        Refuses non-finite inputs, a non-positive-definite ``S`` or an update that leaves a
+        variance <= 0 with :class:`FilterError` before anything in the state changes.
         """
         r, H, R = self._checked(r, H, R, kind)
-        n = self.P.shape[0]
-        ph = self.P @ H.T
-        S = H @ ph + R
-        S = 0.5 * (S + S.T)
-        try:
-            cho = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            raise FilterError(f"{kind}: innovation covariance S is not positive definite") from None
-        nis = float(r @ scipy.linalg.cho_solve(cho, r, check_finite=False))
-        if gate and nis > self.gate(len(r)):
+        threshold = self.gate(len(r)) if gate else np.inf
+        rot = self.rotation_starts()
+        if self.reference_update:
+            for name, a in (("r", r), ("H", H), ("R", R)):
+                if not np.isfinite(a).all():
+                    raise FilterError(f"{kind}: non-finite {name}")
+            status, nis, S, dx, P = kf_update.joseph_update_reference(self.P, r, H, R, threshold, rot)
+        else:
+            status, nis, S, dx, P = kf_update.joseph_update(np.ascontiguousarray(self.P), r, np.ascontiguousarray(H),
+                                                            np.ascontiguousarray(R), threshold, rot)
+        if status == kf_update.GATED:
             return self._record(kind, r, S, nis, False)
-        K = scipy.linalg.cho_solve(cho, ph.T, check_finite=False).T
-        dx = K @ r
-        ikh = np.eye(n) - K @ H
-        P = ikh @ self.P @ ikh.T + K @ R @ K.T  # Joseph form: symmetric and PSD for any gain
-        J = reset_jacobian_full(reset_jacobian(dx[Idx.theta]), self.aug, dx)
-        P = J @ P @ J.T
-        P = 0.5 * (P + P.T)
-        if not np.isfinite(P).all() or (np.diag(P) <= 0).any():
-            raise FilterError(f"{kind}: update produced an invalid covariance")
-        self.x = inject(self.x, dx[:Idx.N])
-        self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx))
+        if status != kf_update.ACCEPTED:
+            raise FilterError(f"{kind}: {_REFUSALS[status]}")
+        if self.reference_update:
+            self.x = inject(self.x, dx[:Idx.N])
+        else:
+            xv = kf_update.inject_core(self.x.as_vector(), dx)
+            self.x = NominalState(xv[0:3], xv[3:7], xv[7:10], xv[10:13], xv[13:16])
+        if self.aug:
+            self.aug_x.update(inject_blocks(self.aug, self.aug_x, dx, compiled=not self.reference_update))
         self.P = P
         return self._record(kind, r, S, nis, True)
+
+    def rotation_starts(self) -> np.ndarray:
+        """The first index of every rotation error: the core's dtheta and each "rot" block."""
+        key = tuple(b.start for b in self.aug if b.kind == "rot")
+        if self._rot_cache[0] != key:
+            self._rot_cache = (key, np.array((Idx.theta.start,) + key, dtype=np.int64))
+        return self._rot_cache[1]
