@@ -1,41 +1,81 @@
 """Figures for the run report (matplotlib, Agg canvas; no pyplot, so no global figure state).
 
 Every function builds and returns a new :class:`matplotlib.figure.Figure` from arrays it is given;
-:func:`png_base64` renders one to a base64 PNG for embedding in HTML.
+:func:`png_base64` renders one to a base64 PNG for embedding in HTML. matplotlib is imported inside
+the functions, so importing this module (or the report) loads none of it.
+
+Drawn for speed without changing what a figure shows: margins fixed in inches (no constrained-layout
+passes), one artist per series, series longer than two points per pixel column thinned to each
+column's extremes (:func:`uavpose.eval.decimate.minmax_indices`), one draw per figure.
 """
 
 from __future__ import annotations
 
 import base64
 import io
+from typing import TYPE_CHECKING, Any
 
-import mpl_toolkits.mplot3d  # noqa: F401  (registers the "3d" projection)
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from scipy.stats import chi2
+
+from .consistency import chi2_ppf
+from .decimate import minmax_indices
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 EST_COLOR, GT_COLOR = "tab:blue", "tab:orange"
+DPI = 80  # the PNGs' resolution: an 11-inch figure is 880 px wide, the report's column
+WIDTH_IN = 11.0
 
 
 def new_figure(width_in: float, height_in: float) -> Figure:
-    """A Figure on its own Agg canvas."""
-    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    """A Figure on its own Agg canvas, with no layout engine (the callers place the axes)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
 
 
-def png_base64(fig: Figure, dpi: int = 80) -> str:
-    """The figure as a base64-encoded PNG (ASCII text)."""
+def grid(fig: Figure, nrows: int, ncols: int, margins_in: tuple[float, float, float, float],
+         gaps_in: tuple[float, float] = (0.0, 0.0), **kw: Any) -> np.ndarray:
+    """``fig.subplots(nrows, ncols, squeeze=False, **kw)`` placed by margins (left, right, bottom,
+    top) and gaps between axes (horizontal, vertical), all in inches."""
+    w, h = fig.get_size_inches()
+    left, right, bottom, top = margins_in
+    ax_w = (w - left - right - (ncols - 1) * gaps_in[0]) / ncols
+    ax_h = (h - bottom - top - (nrows - 1) * gaps_in[1]) / nrows
+    spec = {"left": left / w, "right": 1 - right / w, "bottom": bottom / h, "top": 1 - top / h,
+            "wspace": gaps_in[0] / ax_w, "hspace": gaps_in[1] / ax_h}
+    return fig.subplots(nrows, ncols, squeeze=False, gridspec_kw=spec | kw.pop("gridspec_kw", {}), **kw)
+
+
+def png_base64(fig: Figure, dpi: int = DPI) -> str:
+    """The figure as a base64-encoded PNG (ASCII text); the one draw of the figure."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
+def columns(fig: Figure, ax: Any) -> int:
+    """Pixel columns of ``ax`` in the PNG."""
+    return max(1, int(ax.get_position().width * fig.get_size_inches()[0] * DPI))
+
+
+def thin(x: np.ndarray, ys: list[np.ndarray], n_columns: int) -> np.ndarray:
+    """Indices keeping every one of ``ys``' per-column extremes over ``x`` (their union)."""
+    if len(x) <= 2 * n_columns:
+        return np.arange(len(x))
+    return np.unique(np.concatenate([minmax_indices(x, y, n_columns) for y in ys]))
+
+
 def trajectory_figure(p_est: np.ndarray, p_gt: np.ndarray | None) -> Figure:
     """Top view (x-y) and 3-D view of the estimate and, when given, the truth [m]."""
-    fig = new_figure(11, 5)
-    top = fig.add_subplot(1, 2, 1)
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the "3d" projection)
+
+    fig = new_figure(WIDTH_IN, 5)
+    top = fig.add_axes((0.07, 0.1, 0.42, 0.84))
     top.plot(p_est[:, 0], p_est[:, 1], color=EST_COLOR, lw=1, label="estimate")
     if p_gt is not None:
         top.plot(p_gt[:, 0], p_gt[:, 1], color=GT_COLOR, lw=1, label="truth")
@@ -43,7 +83,7 @@ def trajectory_figure(p_est: np.ndarray, p_gt: np.ndarray | None) -> Figure:
     top.set(xlabel="x [m]", ylabel="y [m]", title="top view")
     top.set_aspect("equal", adjustable="datalim")
     top.legend(loc="best")
-    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    ax3 = fig.add_axes((0.53, 0.04, 0.44, 0.9), projection="3d")
     ax3.plot(p_est[:, 0], p_est[:, 1], p_est[:, 2], color=EST_COLOR, lw=1)
     if p_gt is not None:
         ax3.plot(p_gt[:, 0], p_gt[:, 1], p_gt[:, 2], color=GT_COLOR, lw=1)
@@ -63,16 +103,20 @@ def series_figure(
 ) -> Figure:
     """One panel per column of ``values`` over ``t``, a ±3σ band when ``sigma`` is given."""
     k = values.shape[1]
-    fig = new_figure(11, 1.9 * k + 0.5)
-    axes = fig.subplots(k, 1, sharex=True, squeeze=False)[:, 0]
+    fig = new_figure(WIDTH_IN, 1.9 * k + 0.5)
+    axes = grid(fig, k, 1, (0.85, 0.15, 0.5, 0.3), (0.0, 0.2), sharex=True)[:, 0]
+    n_cols = columns(fig, axes[0])
     for i, ax in enumerate(axes):
         if truth is not None and t_truth is not None:
-            ax.plot(t_truth, truth[:, i], color=GT_COLOR, lw=1, label="truth")
-        ax.plot(t, values[:, i], color=EST_COLOR, lw=1, label="estimate")
+            j = thin(t_truth, [truth[:, i]], n_cols)
+            ax.plot(t_truth[j], truth[j, i], color=GT_COLOR, lw=1, label="truth")
+        j = thin(t, [values[:, i]], n_cols)
+        ax.plot(t[j], values[j, i], color=EST_COLOR, lw=1, label="estimate")
         if sigma is not None:
-            ok = np.isfinite(sigma[:, i])
-            ax.fill_between(t[ok], values[ok, i] - 3 * sigma[ok, i], values[ok, i] + 3 * sigma[ok, i],
-                            color=EST_COLOR, alpha=0.2, lw=0, label="±3σ")
+            ok = np.flatnonzero(np.isfinite(sigma[:, i]))
+            lo, hi = values[ok, i] - 3 * sigma[ok, i], values[ok, i] + 3 * sigma[ok, i]
+            j = thin(t[ok], [lo, hi], n_cols)
+            ax.fill_between(t[ok][j], lo[j], hi[j], color=EST_COLOR, alpha=0.2, lw=0, label="±3σ")
         ax.set_ylabel(f"{names[i]} [{unit}]")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize="small")
@@ -83,8 +127,8 @@ def series_figure(
 
 def scale_figure(scale: dict[str, np.ndarray] | None, pairs: dict[str, np.ndarray] | None) -> Figure:
     """Scale estimate with its standard error and pair count; the (z_vo, h_range) pairs."""
-    fig = new_figure(11, 4)
-    left, right = fig.subplots(1, 2)
+    fig = new_figure(WIDTH_IN, 4)
+    left, right = grid(fig, 1, 2, (0.75, 0.15, 0.6, 0.3), (1.35, 0.0))[0]
     if scale is not None:
         t, lam, sig = scale["t"], scale["estimate"], scale["sigma"]
         left.plot(t, lam, color=EST_COLOR, label="λ̂")
@@ -109,16 +153,16 @@ def scale_figure(scale: dict[str, np.ndarray] | None, pairs: dict[str, np.ndarra
 def nis_figure(innov: dict[str, np.ndarray], gate_probability: float) -> Figure:
     """NIS over time per measurement type (log scale) with the gate line χ²_dof(gate_probability)."""
     types = sorted(set(innov["type"].tolist()))
-    fig = new_figure(11, 1.9 * len(types) + 0.6)
-    axes = fig.subplots(len(types), 1, sharex=True, squeeze=False)[:, 0]
+    fig = new_figure(WIDTH_IN, 1.9 * len(types) + 0.6)
+    axes = grid(fig, len(types), 1, (0.85, 0.15, 0.5, 0.1), (0.0, 0.15), sharex=True)[:, 0]
     for ax, kind in zip(axes, types):
         m = innov["type"] == kind
         acc = innov["accepted"][m] > 0.5
         t, nis = innov["t"][m], np.maximum(innov["nis"][m], 1e-6)
-        ax.scatter(t[acc], nis[acc], s=4, c="tab:green", label="accepted")
-        ax.scatter(t[~acc], nis[~acc], s=8, c="tab:red", marker="x", label="gated")
+        ax.plot(t[acc], nis[acc], "o", ms=2.25, mew=0, color="tab:green", label="accepted")
+        ax.plot(t[~acc], nis[~acc], "x", ms=2.8, color="tab:red", label="gated")
         for dof in sorted(set(innov["dof"][m].astype(int).tolist())):
-            ax.axhline(chi2.ppf(gate_probability, dof), color="k", ls="--", lw=0.8, label=f"gate (dof {dof})")
+            ax.axhline(chi2_ppf(gate_probability, dof), color="k", ls="--", lw=0.8, label=f"gate (dof {dof})")
             ax.axhline(dof, color="gray", ls=":", lw=0.8, label=f"E[NIS] = {dof}")
         ax.set_yscale("log")
         ax.set_ylabel(f"NIS {kind}")
@@ -129,8 +173,8 @@ def nis_figure(innov: dict[str, np.ndarray], gate_probability: float) -> Figure:
 
 def streams_figure(innov: dict[str, np.ndarray] | None, counts: dict[str, dict[str, int]] | None) -> Figure:
     """Timeline of used/gated updates per stream, and the used/gated/late totals."""
-    fig = new_figure(11, 3.8)
-    left, right = fig.subplots(1, 2, width_ratios=[2, 1])
+    fig = new_figure(WIDTH_IN, 3.8)
+    left, right = grid(fig, 1, 2, (1.35, 0.15, 0.75, 0.3), (0.45, 0.0), gridspec_kw={"width_ratios": [2, 1]})[0]
     if innov is not None:
         types = sorted(set(innov["type"].tolist()))
         for row, kind in enumerate(types):
