@@ -1,11 +1,12 @@
 """Seconds to write a run folder's report.html: per figure, reading and tables, rendering, total.
 
-Usage: python benchmarks/report_speed.py [RUN_DIR] [--repeat 3]
+Usage: python benchmarks/report_speed.py [RUN_DIR] [--repeat 3] [--cpu]
 Without RUN_DIR the demo's run (seed 0, paper-outdoor) is made first in a temporary folder (not
 timed). The report is written to a temporary file, so RUN_DIR is left as it was. Each figure is
 timed from the call that builds it to its base64 PNG (``plots.png_base64``); "reading and tables" is
-the rest of ``build_context``. The import of the report module is timed once, in this process.
-The fastest of ``--repeat`` runs is printed. A script, not a test: it asserts nothing.
+the rest of ``build_context``. The imports of the report module and of matplotlib (which the figures import when the first is
+drawn) are timed once, in this process, before the runs. The fastest of ``--repeat`` runs is
+printed. ``--cpu`` times CPU seconds of this process instead of wall seconds (on a shared machine). A script, not a test: it asserts nothing.
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ import tempfile
 import time
 from pathlib import Path
 
-T_START = time.perf_counter()
+CLOCK = time.perf_counter
+T_START = time.perf_counter(), time.process_time()
 from uavpose.eval import plots, report  # noqa: E402
 
-IMPORT_S = time.perf_counter() - T_START
+IMPORT_S = time.perf_counter() - T_START[0], time.process_time() - T_START[1]
 FIGURE_FUNCTIONS = ("trajectory_figure", "series_figure", "scale_figure", "nis_figure", "streams_figure")
 
 
@@ -30,20 +32,20 @@ def timed_figures(log: list[tuple[str, float]]) -> None:
 
     def wrap(name, fn):
         def build(*args, **kw):
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             fig = fn(*args, **kw)
             title = kw.get("title") or (args[-1] if name == "series_figure" and isinstance(args[-1], str) else "")
-            built[id(fig)] = (f"{name}({title})" if title else name, time.perf_counter() - t0)
+            built[id(fig)] = (f"{name}({title})" if title else name, CLOCK() - t0)
             return fig
         return build
 
     to_png = plots.png_base64
 
     def png(fig, *args, **kw):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         out = to_png(fig, *args, **kw)
         label, build_s = built.pop(id(fig))
-        log.append((label, build_s + time.perf_counter() - t0))
+        log.append((label, build_s + CLOCK() - t0))
         return out
 
     for name in FIGURE_FUNCTIONS:
@@ -54,12 +56,12 @@ def timed_figures(log: list[tuple[str, float]]) -> None:
 def one_report(run_dir: Path, out: Path) -> dict:
     log: list[tuple[str, float]] = []
     timed_figures(log)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     ctx = report.build_context(run_dir)
-    t1 = time.perf_counter()
+    t1 = CLOCK()
     html = report.render_report(ctx)
     out.write_text(html)
-    t2 = time.perf_counter()
+    t2 = CLOCK()
     figures_s = sum(s for _, s in log)
     return {"figures": log, "reading and tables": t1 - t0 - figures_s, "render + write": t2 - t1, "total": t2 - t0}
 
@@ -75,7 +77,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", nargs="?", help="a run folder (default: the demo's, seed 0, made first)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--cpu", action="store_true", help="CPU seconds of this process instead of wall seconds")
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.cpu else time.perf_counter
+    t0 = CLOCK()
+    import matplotlib.figure, matplotlib.backends.backend_agg, mpl_toolkits.mplot3d  # noqa: E401, F401
+    mpl_import_s = CLOCK() - t0
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(args.run_dir) if args.run_dir else demo_run(Path(tmp))
         originals = {name: getattr(plots, name) for name in FIGURE_FUNCTIONS + ("png_base64",)}
@@ -85,8 +93,9 @@ def main() -> None:
             for name, fn in originals.items():
                 setattr(plots, name, fn)
     best = min(runs, key=lambda r: r["total"])
-    print(f"report of {run_dir} (fastest of {len(runs)} runs)")
-    print(f"  import of uavpose.eval.report  {IMPORT_S:7.3f} s (once)")
+    print(f"report of {run_dir} (fastest of {len(runs)} runs, {'CPU' if args.cpu else 'wall'} seconds)")
+    print(f"  import of uavpose.eval.report{'':<44s} {IMPORT_S[1 if args.cpu else 0]:7.3f} s (once)")
+    print(f"  import of matplotlib (Figure, Agg, mplot3d){'':<30s} {mpl_import_s:7.3f} s (once)")
     for label, s in best["figures"]:
         print(f"  figure {label:<64s} {s:7.3f} s")
     print(f"  {len(best['figures'])} figures{'':<58s} {sum(s for _, s in best['figures']):7.3f} s")

@@ -159,8 +159,9 @@ def nis_figure(innov: dict[str, np.ndarray], gate_probability: float) -> Figure:
         m = innov["type"] == kind
         acc = innov["accepted"][m] > 0.5
         t, nis = innov["t"][m], np.maximum(innov["nis"][m], 1e-6)
-        ax.plot(t[acc], nis[acc], "o", ms=2.25, mew=0, color="tab:green", label="accepted")
-        ax.plot(t[~acc], nis[~acc], "x", ms=2.8, color="tab:red", label="gated")
+        # markers as scatter(s=4 / s=8) drew them (size sqrt(s) pt, edge 1.5 pt), as one Line2D each
+        ax.plot(t[acc], nis[acc], "o", ms=2.0, mew=1.5, color="tab:green", label="accepted")
+        ax.plot(t[~acc], nis[~acc], "x", ms=8 ** 0.5, mew=1.5, color="tab:red", label="gated")
         for dof in sorted(set(innov["dof"][m].astype(int).tolist())):
             ax.axhline(chi2_ppf(gate_probability, dof), color="k", ls="--", lw=0.8, label=f"gate (dof {dof})")
             ax.axhline(dof, color="gray", ls=":", lw=0.8, label=f"E[NIS] = {dof}")
