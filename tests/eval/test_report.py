@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import base64
+import io
 import re
 
+import numpy as np
 import pytest
 from eval_helpers import write_run_dir
 
 from uavpose.errors import InputError
+from uavpose.eval import plots
 from uavpose.eval.report import build_context, write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -65,6 +68,55 @@ class TestFullRun:
         assert streams["tables"][0]["rows"][0] == ["visual_pose", 140, 10, 2]
         inn = next(s for s in ctx["sections"] if s["id"] == "innovations")
         assert {r[0] for r in inn["tables"][0]["rows"]} == {"range", "visual_pose"}
+
+
+# Per figure of the full synthetic run, per axes: (title, x label, y label, legend entries), as the
+# report drew them before its figures were made faster (constrained layout, scatter markers).
+FIGURE_AXES = [
+    [("top view", "x [m]", "y [m]", ["estimate", "truth", "start"]), ("3-D view", "x [m]", "y [m]", [])],
+    *[[(title, "", f"{a} [{unit}]", legend), ("", "", f"{b} [{unit}]", []), ("", "t [s]", f"{c} [{unit}]", [])]
+      for title, (a, b, c), unit, legend in (
+          ("position p_WB", "xyz", "m", ["truth", "estimate", "±3σ"]),
+          ("attitude (ZYX Euler)", ("roll", "pitch", "yaw"), "deg", ["truth", "estimate", "±3σ"]),
+          ("velocity v_WB", "xyz", "m/s", ["estimate", "±3σ"]),
+          ("accelerometer bias", "xyz", "m/s²", ["estimate", "±3σ"]),
+          ("gyro bias", "xyz", "rad/s", ["estimate", "±3σ"]),
+          ("error estimate − truth (m), no alignment", "xyz", "m", ["estimate", "±3σ"]),
+          ("error estimate − truth (deg), no alignment", ("roll", "pitch", "yaw"), "deg", ["estimate", "±3σ"]))],
+    [("scale convergence", "t [s]", "scale [m / VO unit]", ["λ̂", "±σ_λ"]),
+     ("height-change pairs", "Δz VO [VO units]", "Δh range [m]", ["used", "rejected", "λ̂ = 18.61"]), ("", "", "pairs", [])],
+    [("", "", "NIS range", ["accepted", "gated", "gate (dof 1)", "E[NIS] = 1"]),
+     ("", "t [s]", "NIS visual_pose", ["accepted", "gated", "gate (dof 6)", "E[NIS] = 6"])],
+    [("updates over time (green used, red gated)", "t [s]", "", []), ("per-stream totals", "", "", ["used", "gated", "late"])],
+]
+
+
+def axes_texts(fig) -> list[tuple]:
+    legend = lambda ax: [t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []  # noqa: E731
+    return [(ax.get_title(), ax.get_xlabel(), ax.get_ylabel(), legend(ax)) for ax in fig.axes]
+
+
+def test_the_eleven_figures_titles_labels_and_legends(tmp_path, monkeypatch):
+    drawn = []
+    to_png = plots.png_base64
+    monkeypatch.setattr(plots, "png_base64", lambda fig, *a, **kw: drawn.append(axes_texts(fig)) or to_png(fig, *a, **kw))
+    build_context(write_run_dir(tmp_path / "r"))
+    assert drawn == FIGURE_AXES
+
+
+def test_every_embedded_png_decodes_to_a_non_blank_image(report):
+    from matplotlib.image import imread
+
+    _, _, html = report
+    images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', html)
+    assert len(images) == len(FIGURE_AXES)
+    for img in images:
+        pixels = imread(io.BytesIO(base64.b64decode(img)), format="png")
+        assert pixels.shape[0] >= 240 and pixels.shape[1] == 880 and pixels.shape[2] in (3, 4)
+        assert float(np.var(pixels[..., :3])) > 1e-3  # not one colour
+    blank = io.BytesIO()
+    plots.new_figure(2, 1).savefig(blank, format="png")
+    assert float(np.var(imread(io.BytesIO(blank.getvalue()), format="png")[..., :3])) == 0.0  # the check sees a blank one
 
 
 def test_missing_optional_files_say_not_available(tmp_path):
