@@ -1,4 +1,5 @@
-"""The report in a real browser (headless Chromium): every image loads, no script error, screenshot.
+"""The report in a real browser (headless Chromium): every image loads and is not blank, no script
+error, screenshot.
 
 Skips when Chromium is absent (install: ``apt-get install -y chromium``). The page's own inline
 script marks ``<body>`` with ``data-images-ok``, ``data-images-total`` and ``data-errors`` after
@@ -8,6 +9,7 @@ the load event; ``--dump-dom`` returns the DOM with those attributes. The screen
 
 from __future__ import annotations
 
+import base64
 import re
 import shutil
 import subprocess
@@ -51,6 +53,57 @@ def test_every_image_loads_without_errors(report_html, tmp_path):
     assert marks["images-total"] >= 9
     assert marks["images-ok"] == marks["images-total"]
     assert marks["errors"] == 0
+
+
+# Draws each image on a canvas once the page has loaded and counts those whose pixels vary (not a
+# blank image) and whose natural size is not zero; added to a copy of the report for this test only.
+PIXEL_PROBE = """<script>
+window.addEventListener("load", function () {
+  var nonblank = 0, sized = 0;
+  Array.prototype.forEach.call(document.images, function (im) {
+    if (im.naturalWidth > 0 && im.naturalHeight > 0) { sized += 1; } else { return; }
+    var c = document.createElement("canvas");
+    c.width = im.naturalWidth; c.height = im.naturalHeight;
+    var g = c.getContext("2d");
+    g.drawImage(im, 0, 0);
+    var d = g.getImageData(0, 0, c.width, c.height).data, n = 0, s = 0, s2 = 0;
+    for (var i = 0; i < d.length; i += 4) { var v = d[i] + d[i + 1] + d[i + 2]; n += 1; s += v; s2 += v * v; }
+    if (s2 / n - (s / n) * (s / n) > 1.0) { nonblank += 1; }
+  });
+  document.body.setAttribute("data-images-sized", String(sized));
+  document.body.setAttribute("data-images-nonblank", String(nonblank));
+});
+</script></body>"""
+
+
+def blank_png() -> str:
+    """A white 50 x 40 PNG (matplotlib's empty figure), base64."""
+    import io
+
+    from uavpose.eval.plots import new_figure
+
+    buf = io.BytesIO()
+    new_figure(50 / 80, 40 / 80).savefig(buf, format="png", dpi=80)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def test_every_figure_is_non_empty(report_html, tmp_path):
+    page = tmp_path / "probed.html"
+    page.write_text(report_html.read_text().replace("</body>", PIXEL_PROBE))
+    marks = page_marks(tmp_path, page)
+    assert marks["images-total"] == 11
+    assert marks["images-sized"] == marks["images-total"]
+    assert marks["images-nonblank"] == marks["images-total"]
+
+
+def test_the_pixel_probe_sees_a_blank_image(report_html, tmp_path):
+    html = re.sub(r'src="data:image/png;base64,[^"]*"', f'src="data:image/png;base64,{blank_png()}"',
+                  report_html.read_text(), count=1)
+    page = tmp_path / "blank.html"
+    page.write_text(html.replace("</body>", PIXEL_PROBE))
+    marks = page_marks(tmp_path, page)
+    assert marks["images-sized"] == marks["images-total"] == 11
+    assert marks["images-nonblank"] == marks["images-total"] - 1
 
 
 def test_marker_detects_broken_images_and_script_errors(report_html, tmp_path):
