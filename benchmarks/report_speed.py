@@ -3,11 +3,13 @@
 Usage: python benchmarks/report_speed.py [RUN_DIR] [--repeat 3] [--cpu]
 Without RUN_DIR the demo's run (seed 0, paper-outdoor) is made first in a temporary folder (not
 timed). The report is written to a temporary file, so RUN_DIR is left as it was. Each figure is
-timed from the call that builds it to its base64 PNG (``plots.png_base64``); "reading and tables" is
-the rest of ``build_context``. The imports of the report module and of matplotlib (which the figures import when the first is
-drawn) are timed once, in this process, before the runs. The fastest of ``--repeat`` runs is
-printed; ``--repeat 1`` keeps a fresh process's first-draw costs (fonts, mathtext, a cold
-interpreter), about 1.5 times the warm figures here. ``--cpu`` times CPU seconds of this process instead of wall seconds (on a shared machine). A script, not a test: it asserts nothing.
+timed from the call that builds it to its base64 PNG (``plots.png_base64``); "reading and tables"
+is the rest of ``build_context``. The imports of the report module and of matplotlib (which the
+figures import when the first is drawn) are timed once, in this process, before the runs. The
+fastest of ``--repeat`` runs is printed; ``--repeat 1`` keeps a fresh process's first-draw costs
+(fonts, mathtext, a cold interpreter), about 1.5 times the warm figures here. ``--cpu`` times CPU
+seconds of this process instead of wall seconds (on a shared machine). A script, not a test: it
+asserts nothing.
 """
 
 from __future__ import annotations
