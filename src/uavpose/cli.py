@@ -123,8 +123,6 @@ def cmd_vo(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    import json
-
     from .app.options import check_output_file, finite_option
 
     if args.labels and len(args.labels) != len(args.est):
@@ -138,33 +136,34 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.remove_yaw_offset:
         raise UavposeError("--remove-yaw-offset goes with --attitude-only")
     from .eval.compare import compare, format_comparison
-    from .io.atomic import atomic_write_text
     from .app.run import read_camera_extrinsic
 
     T_BC = None if args.camera is None else read_camera_extrinsic(args.camera)
     result = compare(args.est, args.gt, align=args.align, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
                      T_BC=T_BC)
-    print(format_comparison(result))
-    if args.json:
-        atomic_write_text(args.json, json.dumps(result, indent=2))
-        print(f"wrote {args.json}")
-    return 0
+    return _print_and_save(format_comparison(result), result, args.json)
 
 
 def _eval_attitude(args: argparse.Namespace) -> int:
-    import json
-
     from .eval.attitude import compare_attitude, format_attitude
-    from .io.atomic import atomic_write_text
 
     if args.camera is not None:
         raise UavposeError("--camera does not go with --attitude-only")
     result = compare_attitude(args.est, args.gt, labels=args.labels, max_gap_s=args.max_gap, offset_s=args.offset,
                               remove_yaw_offset=args.remove_yaw_offset)
-    print(format_attitude(result))
-    if args.json:
-        atomic_write_text(args.json, json.dumps(result, indent=2))
-        print(f"wrote {args.json}")
+    return _print_and_save(format_attitude(result), result, args.json)
+
+
+def _print_and_save(text: str, result: dict, json_path: str | None) -> int:
+    """An eval's table on stdout and, with ``--json``, its result written atomically."""
+    import json
+
+    from .io.atomic import atomic_write_text
+
+    print(text)
+    if json_path:
+        atomic_write_text(json_path, json.dumps(result, indent=2))
+        print(f"wrote {json_path}")
     return 0
 
 

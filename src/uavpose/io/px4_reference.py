@@ -18,8 +18,6 @@ Rows follow the :mod:`uavpose.io.table` policy (non-finite or non-unit -> malfor
 
 from __future__ import annotations
 
-import contextlib
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -32,6 +30,7 @@ from ..geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, quats_mul
 from .checks import unit_quaternion_rows
 from .table import ReadReport, Table, finish
 from .trajectory import Trajectory
+from .ulog import open_ulog
 
 ATTITUDE = "vehicle_attitude"
 LOCAL_POSITION = "vehicle_local_position"
@@ -229,31 +228,14 @@ def px4_reference(data_list: Sequence[Any], params: dict | None = None, source: 
 
 def read_px4_reference(path: str | Path) -> Px4Reference:
     """:func:`px4_reference` of the ULog file at ``path`` (through pyulog)."""
-    from pyulog import ULog
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such ULog file")
-    said = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(said):  # pyulog prints its warnings
-            ulog = ULog(str(path), list(TOPICS))
-    except Exception as e:  # noqa: BLE001 - pyulog raises many kinds on a corrupt file
-        raise InputError(f"{path}: not a readable ULog ({type(e).__name__}: {str(e)[:120]})") from e
+    ulog = open_ulog(path, TOPICS)
     return px4_reference(ulog.data_list, ulog.initial_parameters, str(path))
 
 
 def read_gps_site(path: str | Path) -> tuple[GpsFix | None, dict]:
     """The first 3-D GPS fix of a ULog (None without a GPS topic or a 3-D fix) and the PX4
     parameters of :data:`PARAMS` it holds."""
-    from pyulog import ULog
-
-    said = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(said):
-            ulog = ULog(str(path), list(GPS_TOPICS))
-    except Exception as e:  # noqa: BLE001 - as read_px4_reference
-        raise InputError(f"{path}: not a readable ULog ({type(e).__name__}: {str(e)[:120]})") from e
+    ulog = open_ulog(path, GPS_TOPICS)
     params = {k: float(v) for k, v in ulog.initial_parameters.items() if k in PARAMS}
     for name in GPS_TOPICS:
         items = [d for d in ulog.data_list if d.name == name]

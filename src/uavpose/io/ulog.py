@@ -158,8 +158,9 @@ def _distance(items: list[Any], source: str, reports: dict) -> tuple[dict, dict]
     return {"t_ns": tab.t_ns, "range_m": tab.values[:, 0]}, calib
 
 
-def read_ulog(path: str | Path, calib: Calibration | None = None) -> Dataset:
-    """Read a PX4 ULog file into a :class:`Dataset` (module docstring for the mapping)."""
+def open_ulog(path: str | Path, topics) -> Any:
+    """pyulog's ``ULog`` of the file at ``path`` with ``topics`` only; what pyulog prints is logged
+    as one warning; a file it cannot read is the project's one-line error."""
     from pyulog import ULog
 
     path = Path(path)
@@ -168,11 +169,18 @@ def read_ulog(path: str | Path, calib: Calibration | None = None) -> Dataset:
     said = io.StringIO()
     try:
         with contextlib.redirect_stdout(said):  # pyulog prints its warnings
-            ulog = ULog(str(path), list(TOPICS))
+            ulog = ULog(str(path), list(topics))
     except Exception as e:  # noqa: BLE001 - pyulog raises many kinds on a corrupt file
         raise InputError(f"{path}: not a readable ULog ({type(e).__name__}: {' '.join(str(e).split())[:160]})") from e
     if said.getvalue().strip():
         log.warning("%s: pyulog: %s", path, " | ".join(said.getvalue().split("\n"))[:300])
+    return ulog
+
+
+def read_ulog(path: str | Path, calib: Calibration | None = None) -> Dataset:
+    """Read a PX4 ULog file into a :class:`Dataset` (module docstring for the mapping)."""
+    path = Path(path)
+    ulog = open_ulog(path, TOPICS)
     s, found = ulog_streams(ulog.data_list, str(path))
     if calib is None:
         calib = Calibration(T_BC=np.eye(4), **found)
