@@ -355,7 +355,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="uavpose", description="UAV pose from IMU, magnetometer, monocular VO and a range sensor")
     p.add_argument("-v", "--verbose", action="store_true", help="log warnings and progress")
     sub = p.add_subparsers(dest="command", required=True)
-    for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_export_reference, _add_report):
+    from .app.batch_cli import add_batch
+
+    for add in (_add_demo, _add_simulate, _add_vo, _add_run, _add_augment, _add_eval, _add_export_reference, _add_report,
+                add_batch):
         add(sub)
     return p
 
