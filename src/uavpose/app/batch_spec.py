@@ -226,7 +226,7 @@ def _sim_tasks(entry: Any, variants: list[Variant], where: str) -> list[Task]:
     stem = e.get("name", scenario + ("-map" if slow == "map" else ""))
     tasks = []
     for v in variants:
-        vw = f"{where} with variant {v.name}"
+        vw = f"{where} with variant {v.name}: config"
         cfg = dataclasses.replace(base, estimator=_estimator(base.estimator, v, vw), sim=_sim_config(base.sim, v, vw))
         demo = to_dict(cfg)
         tasks += [Task(f"{stem}-s{s:03d}__{v.name}", "simulation", v.name, v.params, scenario, s, slow, demo)
@@ -292,7 +292,7 @@ def _recording_tasks(entry: Any, variants: list[Variant], folder: Path, where: s
         for key, value in v.params.items():
             if not key.startswith("sim."):
                 tree = _deep_merge(tree, _nested(key, value))
-        from_dict(Config, tree, f"{where} with variant {v.name}")  # the variant's config must load
+        from_dict(Config, tree, f"{where} with variant {v.name}: config")  # the variant's config must load
         text = yaml.safe_dump(tree, sort_keys=False) if tree else None
         for path in _recording_inputs(e, folder, where):
             stem = e.get("name", Path(path).stem or Path(path).name)
