@@ -1,7 +1,7 @@
 """Speed-up of ``uavpose batch`` over the same seeds run one after another, and their equality.
 
 Usage: python benchmarks/batch_scaling.py [--seeds 100] [--workers 2] [--engine auto|ray|process]
-       [--scenario paper-outdoor] [--out DIR]
+       [--scenario paper-outdoor] [--reports] [--out DIR]
 
 A spec of ``--seeds`` simulated seeds (the white VO model, ``vision.vo_error_model: white``) is run
 twice, both timed end to end in this one run: serially, every task through
@@ -50,16 +50,18 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--engine", default="auto")
     ap.add_argument("--scenario", default="paper-outdoor")
+    ap.add_argument("--reports", action="store_true", help="write report.html in every run folder (spec reports: true)")
     ap.add_argument("--out", help="keep the two batch folders here (default: a temporary folder, removed)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="batch-scaling-"))
     root.mkdir(parents=True, exist_ok=True)
     spec = root / "spec.yaml"
     spec.write_text(f"simulations:\n  - {{scenario: {args.scenario}, seeds: 0-{args.seeds - 1}}}\n"
-                    "variants:\n  - {name: white, overrides: {vision.vo_error_model: white}}\n")
+                    "variants:\n  - {name: white, overrides: {vision.vo_error_model: white}}\n"
+                    f"reports: {'true' if args.reports else 'false'}\n")
     tasks = load_spec(spec).tasks
     t0 = time.perf_counter()
-    serial = [flat_row(run_task(t, str(root / "serial"))) for t in tasks]
+    serial = [flat_row(run_task(t, str(root / "serial"), args.reports)) for t in tasks]
     t_serial = time.perf_counter() - t0
     t0 = time.perf_counter()
     s = run_batch(spec, root / "batch", workers=args.workers, engine=args.engine)

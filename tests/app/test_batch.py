@@ -1,0 +1,163 @@
+"""``uavpose batch`` end to end (uavpose.app.batch_engine): the process pool that runs without Ray
+(forced here), a task that fails on purpose, an interrupted batch and its resume, the consistency
+over runs against ``uavpose demo --seeds``'s, and the batch report in headless Chromium. The
+Ray cluster tests are in test_batch_ray.py."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from uavpose.app import batch_engine
+from uavpose.app.batch_engine import run_batch
+from uavpose.app.demo import map_demo_config, run_demo
+
+SEEDS = (0, 1)
+CHROMIUM = next((c for c in ("/usr/bin/chromium", shutil.which("chromium")) if c and Path(c).exists()), None)
+
+
+def write_spec(folder: Path, seeds=SEEDS, bad_recording: bool = True) -> Path:
+    """Short map-model flights and, on purpose, a recording whose IMU file is corrupt."""
+    folder.mkdir(parents=True, exist_ok=True)
+    text = f"simulations:\n  - {{scenario: short-flight, seeds: {list(seeds)}, slow_error: map}}\nreports: false\n"
+    if bad_recording:
+        imu = folder / "corrupt" / "mav0" / "imu0"
+        imu.mkdir(parents=True, exist_ok=True)
+        (imu / "data.csv").write_text("#timestamp,w\nxx,yy\n")
+        text += "recordings:\n  - {input: corrupt}\n"
+    (folder / "spec.yaml").write_text(text)
+    return folder / "spec.yaml"
+
+
+def metric_rows(out: Path) -> dict[str, dict]:
+    skip = ("host", "pid", "started_s", "wall_s", "resumed", "attempts")
+    return {r["name"]: {k: v for k, v in r.items() if k not in skip} for r in pq.read_table(out / "results.parquet").to_pylist()}
+
+
+def assert_same_metrics(a: dict[str, dict], b: dict[str, dict], tol: float = 1e-12) -> None:
+    assert a.keys() == b.keys()
+    for name in a:
+        for k in a[name].keys() | b[name].keys():
+            u, v = a[name].get(k), b[name].get(k)
+            if isinstance(u, float) and isinstance(v, float):
+                assert (math.isnan(u) and math.isnan(v)) or abs(u - v) <= tol, (name, k, u, v)
+            else:
+                assert u == v, (name, k, u, v)
+
+
+class _Interrupt:
+    """on_row that raises KeyboardInterrupt (as Ctrl-C would) once the first task has finished."""
+
+    def __init__(self) -> None:
+        self.seen: list[str] = []
+
+    def __call__(self, row: dict) -> None:
+        self.seen.append(row["name"])
+        raise KeyboardInterrupt
+
+
+@pytest.fixture(scope="module")
+def pool_batch(tmp_path_factory) -> dict:
+    """The spec on the process pool with Ray reported absent: first interrupted after one task,
+    then the same command again (the resume)."""
+    root = tmp_path_factory.mktemp("batch-pool")
+    spec = write_spec(root)
+    out = root / "out"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(batch_engine, "ray_available", lambda: False)
+        stop = _Interrupt()
+        with pytest.raises(KeyboardInterrupt):
+            run_batch(spec, out, workers=2, on_row=stop)
+        after_interrupt = json.loads((out / "consistency.json").read_text()), sorted(
+            p.stem for p in (out / "tasks").glob("*.json"))
+        runs_after_interrupt = sorted(p.name for p in (out / "runs").iterdir()) if (out / "runs").exists() else []
+        summary = run_batch(spec, out, workers=2)
+    return {"out": out, "spec": spec, "summary": summary, "first": stop.seen, "rows_after_interrupt": after_interrupt[1],
+            "runs_after_interrupt": runs_after_interrupt}
+
+
+@pytest.mark.slow
+class TestProcessPool:
+    def test_without_ray_the_pool_runs_every_task(self, pool_batch):
+        s = pool_batch["summary"]
+        assert s["engine"] == "process" and s["tasks"] == 3 and s["ok"] == 2
+        rows = metric_rows(pool_batch["out"])
+        for seed in SEEDS:
+            r = rows[f"short-flight-map-s{seed:03d}__default"]
+            assert r["status"] == "ok" and r["error"] is None and r["seed"] == seed
+            assert r["fused.x.rmse"] > 0 and r["pose_nees.mean"] > 0 and r["nis.visual_pose.accepted"] > 0
+            run = pool_batch["out"] / "runs" / r["name"]
+            assert {"trajectory.tum", "metrics.json", "states.csv", "config.yaml", ".uavpose-output"} <= {
+                p.name for p in run.iterdir()}
+
+    def test_the_failed_task_says_why_and_the_others_finish(self, pool_batch):
+        r = metric_rows(pool_batch["out"])["corrupt__default"]
+        assert r["status"] == "failed"
+        assert re.search(r"imu0/data.csv: .*expected 7 fields, got 2", r["error"]) and "\n" not in r["error"]
+        assert r["fused.x.rmse"] is None
+        csv_lines = (pool_batch["out"] / "results.csv").read_text().splitlines()
+        assert len(csv_lines) == 4 and any("failed" in line and "expected 7 fields" in line for line in csv_lines)
+        assert [f["name"] for f in pool_batch["summary"]["failed"]] == ["corrupt__default"]
+
+    def test_interrupted_batch_keeps_what_finished_and_the_rerun_runs_only_the_rest(self, pool_batch):
+        first = pool_batch["first"]
+        assert len(first) == 1 and pool_batch["rows_after_interrupt"] == first
+        complete = [n for n in pool_batch["runs_after_interrupt"] if not n.startswith(".")]
+        assert complete == ([first[0]] if first[0] != "corrupt__default" else [])  # no half run folder
+        s = pool_batch["summary"]
+        done_ok = 0 if first[0] == "corrupt__default" else 1
+        assert s["skipped"] == done_ok and s["ran"] == 3 - done_ok
+        starts = {p.stem: len(p.read_text().splitlines()) for p in (pool_batch["out"] / "tasks").glob("*.starts")}
+        if done_ok:
+            assert starts[first[0]] == 1  # never run again
+
+    def test_consistency_over_runs_is_the_demos(self, pool_batch):
+        c = json.loads((pool_batch["out"] / "consistency.json").read_text())["short-flight-map__default"]
+        demo = run_demo(list(SEEDS), None, map_demo_config("short-flight"), report=False)["mean"]["consistency"]
+        assert c["runs"] == len(SEEDS)
+        for key in ("pose_nees", "state_nees"):
+            assert c[key]["mean"] == pytest.approx(demo[key]["mean"], rel=1e-12, abs=0)
+            assert c[key]["fraction_inside"] == demo[key]["fraction_inside"]
+        for kind, row in demo["nis"].items():
+            assert c["nis"][kind]["mean_nis"] == pytest.approx(row["mean_nis"], rel=1e-12, abs=0)
+            assert c["nis"][kind]["accepted"] == row["accepted"]
+
+    def test_a_second_rerun_runs_nothing(self, pool_batch):
+        s = run_batch(pool_batch["spec"], pool_batch["out"], engine="process", workers=1)
+        assert s["skipped"] == 2 and s["ran"] == 1  # only the failed task is tried again
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed (/usr/bin/chromium)")
+def test_batch_report_opens_in_chromium_with_every_figure(pool_batch, tmp_path):
+    html = pool_batch["out"] / "batch_report.html"
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-sync",
+           f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000", "--dump-dom", html.as_uri()]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    body = re.search(r"<body\b([^>]*data-report-ready[^>]*)>", res.stdout)
+    assert body is not None, "the page's load marker never ran"
+    marks = {k: int(v) for k, v in re.findall(r'data-([a-z-]+)="(\d+)"', body.group(1))}
+    assert marks["images-total"] == 4  # Table 2 fused, VO, ATE/scale/timings, consistency
+    assert marks["images-ok"] == marks["images-total"] and marks["errors"] == 0
+    assert "corrupt__default" in res.stdout and "Failures (1)" in res.stdout
+
+
+def test_a_batch_of_one_failing_task(tmp_path):
+    """Quick tier: the pool, the results and the report with nothing but a failure."""
+    spec = tmp_path / "spec.yaml"
+    imu = tmp_path / "rec" / "mav0" / "imu0"
+    imu.mkdir(parents=True)
+    (imu / "data.csv").write_text("#timestamp\n")
+    spec.write_text("recordings:\n  - {input: rec, name: empty}\n")
+    s = run_batch(spec, tmp_path / "out", engine="process", workers=1)
+    assert s["ok"] == 0 and [f["name"] for f in s["failed"]] == ["empty__default"]
+    assert "imu0" in s["failed"][0]["error"]
+    assert (tmp_path / "out" / "batch_report.html").read_text().count("<img") == 3
