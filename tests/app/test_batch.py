@@ -1,15 +1,26 @@
 """``uavpose batch`` end to end (uavpose.app.batch_engine): the process pool that runs without Ray
 (forced here), a task that fails on purpose, an interrupted batch and its resume, the consistency
-over runs against ``uavpose demo --seeds``'s, and the batch report in headless Chromium. The
-Ray cluster tests are in test_batch_ray.py."""
+over runs against ``uavpose demo --seeds``'s, the batch report in headless Chromium, and
+``--address`` on a real Ray head started on loopback (``ray start --head``) with a worker killed
+mid-batch: the same results as the pool's.
+
+The head runs in its own session, started and stopped here by its process group (never
+``ray stop``, which would end every Ray on the machine)."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
+import signal
+import socket
 import subprocess
+import sys
+import tempfile
+import threading
+import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -161,3 +172,87 @@ def test_a_batch_of_one_failing_task(tmp_path):
     assert s["ok"] == 0 and [f["name"] for f in s["failed"]] == ["empty__default"]
     assert "imu0" in s["failed"][0]["error"]
     assert (tmp_path / "out" / "batch_report.html").read_text().count("<img") == 3
+
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_head():
+    pytest.importorskip("ray")
+    port = _free_port()
+    temp = tempfile.mkdtemp(prefix="rayt", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
+    cmd = [str(Path(sys.executable).parent / "ray"), "start", "--head", "--block", f"--port={port}",
+           "--node-ip-address=127.0.0.1", "--num-cpus=2", "--include-dashboard=false", f"--temp-dir={temp}",
+           "--disable-usage-stats"]
+    head = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        time.sleep(0.5)
+    else:
+        os.killpg(head.pid, signal.SIGKILL)
+        pytest.fail("the Ray head did not open its port within 120 s")
+    yield {"address": f"127.0.0.1:{port}", "session": head.pid}
+    os.killpg(head.pid, signal.SIGTERM)
+    try:
+        head.wait(30)
+    except subprocess.TimeoutExpired:
+        os.killpg(head.pid, signal.SIGKILL)
+
+
+def _task_workers(session: int) -> list[int]:
+    """Pids of the head's Ray workers running a batch task now (process title ``ray::run_task``)."""
+    pids = []
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            if os.getsid(int(p.name)) == session and (p / "cmdline").read_bytes().startswith(b"ray::run_task"):
+                pids.append(int(p.name))
+        except (OSError, ProcessLookupError):
+            continue
+    return pids
+
+
+def _kill_one_worker(session: int, killed: list[int], stop: threading.Event) -> None:
+    while not stop.is_set():
+        pids = _task_workers(session)
+        if pids:
+            time.sleep(1.0)  # mid-task
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+            return
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+def test_address_batch_with_a_killed_worker_equals_the_pool_without_ray(ray_head, tmp_path, pool_batch):
+    spec = write_spec(tmp_path)
+    killed: list[int] = []
+    stop = threading.Event()
+    killer = threading.Thread(target=_kill_one_worker, args=(ray_head["session"], killed, stop), daemon=True)
+    killer.start()
+    try:
+        s = run_batch(spec, tmp_path / "out", address=ray_head["address"], workers=2)
+    finally:
+        stop.set()
+        killer.join(10)
+    assert s["engine"] == "ray" and s["ran"] == 3 and s["ok"] == 2
+    assert len(killed) == 1, "no batch task was seen running on the head's workers"
+    starts = {p.stem: p.read_text().splitlines() for p in (tmp_path / "out" / "tasks").glob("*.starts")}
+    rerun = [name for name, lines in starts.items() if len(lines) == 2]
+    assert len(rerun) == 1 and f" {killed[0]} " in starts[rerun[0]][0]  # the killed one, started again
+    assert all(len(lines) == 1 for name, lines in starts.items() if name not in rerun)
+    assert_same_metrics(metric_rows(tmp_path / "out"), metric_rows(pool_batch["out"]))
+    assert sorted(metric_rows(tmp_path / "out")) == sorted([f"short-flight-map-s{s:03d}__default" for s in SEEDS]
+                                                           + ["corrupt__default"])
