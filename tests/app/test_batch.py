@@ -205,9 +205,15 @@ def ray_head():
     yield {"address": f"127.0.0.1:{port}", "session": head.pid}
     os.killpg(head.pid, signal.SIGTERM)
     try:
-        head.wait(30)
+        head.wait(5)
     except subprocess.TimeoutExpired:
-        os.killpg(head.pid, signal.SIGKILL)
+        pass
+    try:
+        os.killpg(head.pid, signal.SIGKILL)  # what is left of the head's own session
+    except ProcessLookupError:
+        pass
+    head.wait(10)
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 def _task_workers(session: int) -> list[int]:
@@ -237,7 +243,7 @@ def _kill_one_worker(session: int, killed: list[int], stop: threading.Event) -> 
 
 @pytest.mark.slow
 def test_address_batch_with_a_killed_worker_equals_the_pool_without_ray(ray_head, tmp_path, pool_batch):
-    spec = write_spec(tmp_path)
+    spec = pool_batch["spec"]  # the same inputs: the rows must be equal to the last bit
     killed: list[int] = []
     stop = threading.Event()
     killer = threading.Thread(target=_kill_one_worker, args=(ray_head["session"], killed, stop), daemon=True)
