@@ -45,6 +45,11 @@ class TestExpansion:
         assert t.options["input"] == str(tmp_path / "rec" / "a") and t.options["align_window"] == [0.0, 2.0]
         assert "sigma_p_m: 0.2" in t.config_yaml and "gamma: 0.9" in t.config_yaml
 
+    def test_simulator_parameters_set_the_simulated_flight(self, tmp_path):
+        spec = load_spec(_spec(tmp_path, "simulations:\n  - {scenario: short-flight, seeds: 0}\n"
+                                         "variants:\n  - {name: n, overrides: {sim.vo.pos_white_C_m: [0.01, 0.01, 0.02]}}\n"))
+        assert spec.tasks[0].demo["sim"]["vo"]["pos_white_C_m"] == [0.01, 0.01, 0.02]
+
     @pytest.mark.parametrize("value, seeds", [("0-2", [0, 1, 2]), (7, [7]), ([1, 4], [1, 4]), (" 2 - 3 ", [2, 3])])
     def test_seed_forms(self, value, seeds):
         assert parse_seeds(value, "s") == seeds
@@ -63,6 +68,8 @@ BAD = {
                                        r"variants\[0\].grid: unknown parameter 'vision.sigma_q'"),
     "grid of an unknown section": ("simulations:\n  - {seeds: 0}\nvariants:\n  - {grid: {visoin.sigma_p_m: [1]}}\n",
                                    r"variants\[0\].grid: unknown parameter 'visoin.sigma_p_m'"),
+    "unknown simulator parameter": ("simulations:\n  - {seeds: 0}\nvariants:\n  - {overrides: {sim.vo.nope: 1}}\n",
+                                    r"variants\[0\].overrides: unknown parameter 'sim.vo.nope' \(sim.vo has \["),
     "grid value not a list": ("simulations:\n  - {seeds: 0}\nvariants:\n  - {grid: {vision.sigma_p_m: 1}}\n",
                               r"variants\[0\].grid.vision.sigma_p_m: expected a non-empty list"),
     "override of a wrong type": ("simulations:\n  - {seeds: 0}\nvariants:\n  - {name: x, overrides: {vision.sigma_p_m: big}}\n",

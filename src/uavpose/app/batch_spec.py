@@ -129,17 +129,18 @@ def _read_yaml(path: Path, where: str) -> dict:
     return data
 
 
-def _set_path(tree: dict, dotted: str, value: Any, where: str) -> None:
-    """``tree`` with ``value`` at the dotted path, which must name an existing leaf."""
+def _set_path(tree: dict, dotted: str, value: Any, where: str, prefix: str = "") -> None:
+    """``tree`` with ``value`` at the dotted path, which must name an existing leaf (``prefix``:
+    the tree's own name in messages, "sim." for the simulator's)."""
     node, parts = tree, dotted.split(".")
     for i, part in enumerate(parts):
         if not isinstance(node, dict) or part not in node:
             known = sorted(node) if isinstance(node, dict) else []
-            raise ConfigError(f"{where}: unknown parameter {dotted!r} ({'.'.join(parts[:i]) or 'top level'} "
-                              f"has {known})")
+            raise ConfigError(f"{where}: unknown parameter {prefix + dotted!r} ("
+                              f"{prefix + '.'.join(parts[:i]) or 'top level'} has {known})")
         if i == len(parts) - 1:
             if isinstance(node[part], dict):
-                raise ConfigError(f"{where}: {dotted!r} is a section, not a parameter")
+                raise ConfigError(f"{where}: {prefix + dotted!r} is a section, not a parameter")
             node[part] = value
         node = node[part]
 
@@ -168,7 +169,7 @@ def _params(v: dict, key: str, where: str) -> dict:
         name = str(name)
         sim = name.startswith("sim.")
         _set_path(copy.deepcopy(trees["sim" if sim else "estimator"]), name[4:] if sim else name, value,
-                  f"{where}.{key}")
+                  f"{where}.{key}", "sim." if sim else "")
     return params
 
 
