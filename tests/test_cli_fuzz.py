@@ -40,6 +40,7 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 import uavpose.app.augment
+import uavpose.app.batch_engine
 import uavpose.app.export_reference
 import uavpose.app.demo
 import uavpose.app.run
@@ -66,7 +67,8 @@ WORK = [(uavpose.app.demo, "simulate"), (uavpose.sim.scenarios, "simulate"), (ua
         (uavpose.app.run, "run_pipeline"), (uavpose.vo.images, "vo_from_images"),
         (uavpose.app.augment, "augmented_dataset"), (uavpose.eval.report, "build_context"),
         (uavpose.eval.compare, "associate_trajectories"), (uavpose.eval.attitude, "associate_trajectories"),
-        (uavpose.app.export_reference, "read_px4_reference")]
+        (uavpose.app.export_reference, "read_px4_reference"), (uavpose.app.batch_engine, "run_ray"),
+        (uavpose.app.batch_engine, "run_pool")]
 
 
 CASE_NUMBERS = itertools.count()
@@ -123,6 +125,7 @@ def build_inputs(root: Path, truth_stride: int = 10) -> Path:
     (inp / "binary.bin").write_bytes(bytes(range(256)))
     (inp / "empty.txt").write_bytes(b"")
     (inp / "good.yaml").write_text("vision:\n  sigma_p_m: 0.5\n")
+    (inp / "batch.yaml").write_text("simulations:\n  - {scenario: short-flight, seeds: 0-1}\n")
     return inp
 
 

@@ -124,7 +124,8 @@ GOOD = {"input": {"run": [IN + "rec"], "augment": [IN + "rec"], "vo": [IN + "fra
         "run_dir": ["ours"], "scenario": ["short-flight", "paper-outdoor"], "labels": ["a"],
         "align_window": ["0", "2", "0.5", "1.5"], "max_gap": ["0.01", "0.1"], "offset": ["0", "0.05"],
         "intrinsics": ["30", "30", "16", "12"], "declination": ["0", "-3.5", "12"],
-        "log": [IN + "traj.tum"]}  # export-reference reads the log (not a ULog: the reader refuses it) after its checks
+        "log": [IN + "traj.tum"], "spec": [IN + "batch.yaml"], "workers": ["1", "2"], "engine": ["auto", "process"],
+        "address": ["auto"]}  # export-reference reads the log (not a ULog: the reader refuses it) after its checks
 # Values of an option by its dest (strings, paths and numbers otherwise chosen by its form).
 BY_DEST = {"seed": seed_values, "seeds": seeds_values, "scenario": lambda: st.sampled_from(TEXT),
            "labels": lambda: st.sampled_from(TEXT)}

@@ -152,7 +152,7 @@ def _seeds_ok(text: str) -> bool:
     return 0 <= lo <= hi
 
 
-INPUT_DESTS = ("input", "est", "gt", "vo", "range", "config", "calib", "camera", "times", "run_dir", "log")
+INPUT_DESTS = ("input", "est", "gt", "vo", "range", "config", "calib", "camera", "times", "run_dir", "log", "spec")
 
 
 def command_inputs(ns) -> list[str]:
@@ -177,7 +177,8 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
         bad.append(f"--seeds {ns.seeds!r}")
     out = getattr(ns, "out", None)
     if out is not None:
-        bad += [f"--out {out!r}: {why}" for why in _out_problems(out, work, inputs, ns.overwrite)]
+        resumes = getattr(ns, "overwrite", command == "batch")  # a batch resumes in a folder uavpose wrote
+        bad += [f"--out {out!r}: {why}" for why in _out_problems(out, work, inputs, resumes)]
     if getattr(ns, "json", None) is not None and (os.path.isdir(ns.json) or not os.path.isdir(os.path.dirname(ns.json) or ".")
                                                   or not _writable(os.path.realpath(ns.json))
                                                   or any(_inside(ns.json, Path(os.path.realpath(p))) for p in inputs)):
@@ -195,6 +196,8 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
     decl = getattr(ns, "declination", None)
     if decl is not None and not (_finite([decl]) and -180 <= decl <= 180):
         bad.append(f"--declination {decl}")
+    if command == "batch" and ns.engine not in ("auto", "ray", "process"):
+        bad.append(f"--engine {ns.engine!r}")
     if command == "augment" and not (ns.range or ns.mag):
         bad.append("augment without --range or --mag")
     if command == "demo" and ns.vo_frontend and ns.slow_error == "map":

@@ -46,11 +46,9 @@ def test_fuzz_asl_folder(work, n):
 @pytest.mark.parametrize("n", TIERS)
 @pytest.mark.parametrize("version", [1, 2])
 def test_fuzz_rosbag(work, version, n):
-    path = work / f"bag{version}"
-    if not path.exists():
-        write_bag(make_dataset(seed=3, n_imu=80), path.with_suffix(".bag") if version == 1 else path,
-                  version=version, storage="sqlite3")
-    bag = path.with_suffix(".bag") if version == 1 else path
+    bag = work / ("bag1.bag" if version == 1 else "bag2")
+    if not bag.exists():  # the quick tier's, when it ran first in this process
+        write_bag(make_dataset(seed=3, n_imu=80), bag, version=version, storage="sqlite3")
     files = as_is(bag) if version == 1 else as_is(*bag.glob("*.db3"), bag / "metadata.yaml")
     fuzz(Reader(f"ros{version} bag", files, lambda: read_bag(bag), check_dataset, names=(str(bag),),
                 kinds=BINARY_KINDS), n)

@@ -7,7 +7,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from .batch_engine import ENGINES, run_batch
 
 
 def _workers(text: str) -> int:
@@ -27,8 +26,8 @@ def add_batch(sub) -> None:
                    "a re-run skips the tasks already complete")
     b.add_argument("--address", help="an existing Ray cluster: auto, HOST:PORT or ray://HOST:PORT (default: a local Ray)")
     b.add_argument("--workers", type=_workers, help="tasks at once (default: this machine's cores)")
-    b.add_argument("--engine", default="auto", choices=ENGINES,
-                   help="ray, or a local process pool (auto: ray when installed)")
+    b.add_argument("--engine", default="auto",
+                   help="auto, ray or process: Ray, or a local process pool (auto: Ray when installed)")
     b.set_defaults(func=cmd_batch)
 
 
@@ -51,6 +50,8 @@ def _progress():
 def cmd_batch(args: argparse.Namespace) -> int:
     on_start, on_row, bar = _progress()
     try:
+        from .batch_engine import run_batch
+
         s = run_batch(args.spec, Path(args.out), address=args.address, workers=args.workers, engine=args.engine,
                       on_row=on_row, on_start=on_start)
     finally:

@@ -40,6 +40,7 @@ from .batch_task import completed_row, run_task, worker_died_row
 ENGINES = ("auto", "ray", "process")
 
 
+
 def ray_available() -> bool:
     try:
         import ray  # noqa: F401

@@ -118,7 +118,9 @@ def parse_seeds(value: Any, where: str) -> list[int]:
 
 def _read_yaml(path: Path, where: str) -> dict:
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{where}: {path} is not UTF-8 text") from None
     except OSError as e:
         raise ConfigError(f"{where}: cannot read {path} ({e.strerror})") from None
     except yaml.YAMLError as e:

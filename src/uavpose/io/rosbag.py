@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..dataset import Calibration, Dataset
+from ..dataset import Calibration, Dataset, check_range_limits
 from ..errors import InputError
 from ..geometry import quats_to_rots
 from .assemble import NsStreams, build_dataset
@@ -178,6 +178,8 @@ def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_t
         topics["truth"] = gt_topic
     reader, (chosen, s, range_limits, skipped) = _read_or_scan(path, topics, image_dir)
     if calib is None:
+        if range_limits:
+            check_range_limits(range_limits[0], range_limits[1], f"{path}: the range topic's min_range, max_range")
         calib = Calibration(**({"range_min_m": range_limits[0], "range_max_m": range_limits[1]} if range_limits else {}))
     meta = {"source": str(path), "format": "rosbag", "topics": chosen, "simulated": False}
     if skipped:

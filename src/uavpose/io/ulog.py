@@ -30,7 +30,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..dataset import Calibration, Dataset
+from ..dataset import Calibration, Dataset, check_range_limits
 from ..errors import InputError
 from ..geometry import quats_mul
 from .assemble import NsStreams, build_dataset
@@ -152,6 +152,8 @@ def _distance(items: list[Any], source: str, reports: dict) -> tuple[dict, dict]
     for key, name in (("range_min_m", "min_distance"), ("range_max_m", "max_distance")):
         if name in d and len(d[name]) and np.isfinite(np.median(d[name])):
             calib[key] = float(np.median(d[name]))
+    check_range_limits(calib.get("range_min_m", Calibration.range_min_m), calib.get("range_max_m", Calibration.range_max_m),
+                       f"{src}: min_distance, max_distance")
     orient = d.get("orientation")
     if orient is None or (len(orient) and int(np.median(orient)) == ROTATION_DOWNWARD_FACING):
         calib["T_BR"] = np.diag([1.0, -1.0, -1.0, 1.0])
