@@ -9,6 +9,11 @@ from ..filter.eskf import Idx, NominalState
 from ..geometry import quat_to_rot, skew, wrap_angle
 
 
+def heading_residual(m_W: np.ndarray, declination_rad: float) -> np.ndarray:
+    """``[wrap(D - azimuth(m_W))]``, the azimuth east of north ``atan2(m_x, m_y)`` [rad]."""
+    return np.array([wrap_angle(declination_rad - np.arctan2(m_W[0], m_W[1]))])
+
+
 def mag_heading_model(
     x: NominalState, field_B: np.ndarray, declination_rad: float, sigma_rad: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -19,8 +24,7 @@ def mag_heading_model(
     """
     R_WB = quat_to_rot(x.q_WB)
     m_W = R_WB @ field_B
-    azimuth = np.arctan2(m_W[0], m_W[1])
-    r = np.array([wrap_angle(declination_rad - azimuth)])
+    r = heading_residual(m_W, declination_rad)
     horiz2 = m_W[0] ** 2 + m_W[1] ** 2
     da_dm = np.array([m_W[1], -m_W[0], 0.0]) / horiz2
     H = np.zeros((1, 15))
@@ -35,7 +39,7 @@ def mag_yaw_model(
     the heading's derivative along the world's vertical. A field the filter cannot explain
     (iron nearby, an uncalibrated magnetometer) then turns the heading only, never the tilt
     (PX4 EKF2 fuses its magnetometer yaw the same way)."""
-    r, _, R = mag_heading_model(x, field_B, declination_rad, sigma_rad)
+    R_WB = quat_to_rot(x.q_WB)
     H = np.zeros((1, 15))
-    H[0, Idx.theta] = -quat_to_rot(x.q_WB)[2]
-    return r, H, R
+    H[0, Idx.theta] = -R_WB[2]
+    return heading_residual(R_WB @ field_B, declination_rad), H, np.array([[sigma_rad**2]])
