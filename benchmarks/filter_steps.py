@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+from timing import best_of  # benchmarks/timing.py, beside this script
 from uavpose.app.demo import DemoConfig, map_demo_config
 from uavpose.filter import update as kf_update
 from uavpose.filter.eskf import Eskf, NominalState
@@ -44,15 +45,6 @@ from uavpose.sim.scenarios import default_config, simulate
 def _filter() -> Eskf:
     x0 = NominalState(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3), np.zeros(3))
     return Eskf(x0, np.eye(15) * 1e-4, 0.0, np.zeros(3), np.array([0.0, 0.0, 9.81]))
-
-
-def best_of(fn, repeats: int = 5) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def per_call_us(fn, n: int) -> float:

@@ -42,6 +42,8 @@ from hypothesis import strategies as st
 import uavpose.app.augment
 import uavpose.app.batch_engine
 import uavpose.app.export_reference
+import uavpose.app.live
+import uavpose.app.replay_mavlink
 import uavpose.app.demo
 import uavpose.app.run
 import uavpose.eval.attitude
@@ -57,8 +59,10 @@ from uavpose.dataset import Calibration, CameraModel, Dataset, ImuStream, RangeS
 from uavpose.io import write_asl
 from uavpose.io.png import encode_png_gray
 
-CASE_SECONDS = 20.0  # the hard guard (SIGALRM); hypothesis's deadline is the softer one below
-DEADLINE_MS = 10_000
+# The hard guard (SIGALRM) against a case that hangs. No hypothesis deadline: with the work
+# stubbed a case takes well under a second on a quiet machine, but 16-18 s were seen at a load
+# of 20 on 2 cores, so a deadline measured the machine rather than the CLI.
+CASE_SECONDS = 60.0
 QUICK_CASES = 300
 SLOW_CASES = 10_000
 
@@ -67,8 +71,10 @@ WORK = [(uavpose.app.demo, "simulate"), (uavpose.sim.scenarios, "simulate"), (ua
         (uavpose.app.run, "run_pipeline"), (uavpose.vo.images, "vo_from_images"),
         (uavpose.app.augment, "augmented_dataset"), (uavpose.eval.report, "build_context"),
         (uavpose.eval.compare, "associate_trajectories"), (uavpose.eval.attitude, "associate_trajectories"),
-        (uavpose.app.export_reference, "read_px4_reference"), (uavpose.app.batch_engine, "run_ray"),
-        (uavpose.app.batch_engine, "run_pool")]
+        (uavpose.app.export_reference, "read_px4_reference"), (uavpose.app.batch_engine, "start_ray"),
+        (uavpose.app.batch_engine, "run_ray"),
+        (uavpose.app.batch_engine, "run_pool"), (uavpose.app.live, "open_connection"),
+        (uavpose.app.replay_mavlink, "open_connection")]
 
 
 CASE_NUMBERS = itertools.count()
@@ -217,6 +223,12 @@ def _call_main(argv: list[str], limit_s: float) -> tuple[str, str, str]:
     return outcome, out.buffer.getvalue().decode("utf-8", "replace"), err.buffer.getvalue().decode("utf-8", "replace")
 
 
+def _config_given(argv: list[str]) -> str | None:
+    """The ``--config`` value argparse takes (the last one given), or None."""
+    at = [k for k, a in enumerate(argv[:-1]) if a == "--config"]
+    return argv[at[-1] + 1] if at else None
+
+
 def _outcome_problems(outcome: str, stderr: str, case: Case) -> list[str]:
     if outcome in ("exit 0", "exit 2", "reached"):
         return []
@@ -225,7 +237,8 @@ def _outcome_problems(outcome: str, stderr: str, case: Case) -> list[str]:
     lines = stderr.strip().splitlines()
     if len(lines) != 1 or not lines[0].startswith("uavpose: error: ") or "Traceback" in stderr:
         return [f"exit 1 without one error line: {stderr[-300:]!r}"]
-    if case.config.all_default and "--config" in case.argv and lines[0].startswith(f"uavpose: error: {CONFIG_NAME}"):
+    if case.config.all_default and _config_given(case.argv) == CONFIG_NAME and lines[0].startswith(
+            f"uavpose: error: {CONFIG_NAME}") and case.argv.count(CONFIG_NAME) == 1:
         return [f"a config of defaults refused: {lines[0]}"]  # the config's own errors begin with its path
     return []
 
@@ -319,7 +332,7 @@ def fuzz(root: Path, cases: int) -> Tally:
     inputs_before = signature(root / "inputs")
 
     @seed(20)
-    @settings(max_examples=cases, database=None, deadline=DEADLINE_MS, derandomize=False,
+    @settings(max_examples=cases, database=None, deadline=None, derandomize=False,
               suppress_health_check=list(HealthCheck), print_blob=False)
     @given(case=cli_cases())
     def one(case: Case) -> None:

@@ -124,8 +124,14 @@ GOOD = {"input": {"run": [IN + "rec"], "augment": [IN + "rec"], "vo": [IN + "fra
         "run_dir": ["ours"], "scenario": ["short-flight", "paper-outdoor"], "labels": ["a"],
         "align_window": ["0", "2", "0.5", "1.5"], "max_gap": ["0.01", "0.1"], "offset": ["0", "0.05"],
         "intrinsics": ["30", "30", "16", "12"], "declination": ["0", "-3.5", "12"],
-        "log": [IN + "traj.tum"], "spec": [IN + "batch.yaml"], "workers": ["1", "2"], "engine": ["auto", "process"],
-        "address": ["auto"]}  # export-reference reads the log (not a ULog: the reader refuses it) after its checks
+        "log": {"export-reference": [IN + "traj.tum"], "live": ["session.tlog", "logs/session.tlog"]},
+        "spec": [IN + "batch.yaml"], "workers": ["1", "2"], "engine": ["auto", "process"],
+        "address": ["auto"], "topic": ["/imu0=imu", "/odom=vo"], "skip_topic": ["/cam0"], "mavlink": ["udpin:127.0.0.1:14540", "/dev/ttyACM0,921600"], "vo_in": ["udpin:127.0.0.1:14541"],
+        "to": ["udpout:127.0.0.1:14540"], "vo_to": ["udpout:127.0.0.1:14541"],
+        "recording": [IN + "rec", "sim:short-flight", "sim:short-flight:3"], "speed": ["1", "10"],
+        "loss": ["0", "0.05"], "duplicate": ["0.01"], "reorder": ["0.05"], "rate": ["50", "30"], "lag": ["0.1", "0"],
+        "idle_exit": ["1"], "duration": ["2"], "vo_loss": ["1", "2"], "record": ["back.tlog"], "system": ["1", "2"],
+        "linger": ["0.5"]}  # export-reference reads the log (not a ULog: the reader refuses it) after its checks
 # Values of an option by its dest (strings, paths and numbers otherwise chosen by its form).
 BY_DEST = {"seed": seed_values, "seeds": seeds_values, "scenario": lambda: st.sampled_from(TEXT),
            "labels": lambda: st.sampled_from(TEXT)}

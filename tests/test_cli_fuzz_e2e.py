@@ -25,11 +25,11 @@ REAL_LIMIT_S = 120.0  # one real case on the tiny inputs takes about a second
 
 
 def _worth_running(case: Case) -> bool:
-    """Not demo (the paper's flight, minutes), nor simulated frames or the long scenario; not
+    """Not demo (the paper's flight, minutes), nor live or replay-mavlink (sessions on sockets), nor simulated frames or the long scenario; not
     export-reference (no ULog among the inputs: its reader is the readers' fuzz's) nor a report
     of a folder that is no run folder (the reader's refusal, nothing drawn)."""
-    if case.command in ("demo", "export-reference"):
-        return False
+    if case.command in ("demo", "export-reference", "live", "replay-mavlink"):
+        return False  # live and replay-mavlink: network sessions until stopped (their own tests run them)
     if case.command == "simulate":
         return "--images" not in case.argv and "short-flight" in case.argv
     return case.command != "report" or case.argv[-1] == "ours"

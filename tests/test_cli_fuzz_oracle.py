@@ -196,14 +196,67 @@ def oracle_problems(command: str, ns, config: ConfigCase, work: Path) -> list[st
     decl = getattr(ns, "declination", None)
     if decl is not None and not (_finite([decl]) and -180 <= decl <= 180):
         bad.append(f"--declination {decl}")
+    if getattr(ns, "topic", None) or getattr(ns, "skip_topic", None):  # the cases' inputs: no bag, no ULog
+        bad.append(f"--topic {ns.topic} --skip-topic {ns.skip_topic}: the input is not a ROS bag or a ULog")
     if command == "batch" and ns.engine not in ("auto", "ray", "process"):
         bad.append(f"--engine {ns.engine!r}")
     if command == "augment" and not (ns.range or ns.mag):
         bad.append("augment without --range or --mag")
     if command == "demo" and ns.vo_frontend and ns.slow_error == "map":
         bad.append("demo --vo-frontend --slow-error map")
+    if command == "live":
+        bad += _live_problems(ns)
+    if command == "replay-mavlink":
+        bad += _replay_problems(ns)
     if getattr(ns, "config", None) is not None and Path(ns.config).name == "case.yaml" and config.must_refuse:
         bad.append(f"--config: {config.must_refuse}")
+    return bad
+
+
+URL = re.compile(r"^(udpin|udpout|udp|tcp|tcpin|udpbcast):[^:]+:(\d{1,5})$|^/dev/\S+?(,\d+)?$")
+
+
+def _url_ok(url: str | None, optional: bool = True) -> bool:
+    if url is None:
+        return optional
+    m = URL.match(url)
+    return bool(m) and (m.group(2) is None or 0 < int(m.group(2)) < 65536) and not (m.group(3) == ",0")
+
+
+def _in(value, lo: float, hi: float, lo_open: bool = False) -> bool:
+    return value is None or (_finite([value]) and (value > lo if lo_open else value >= lo) and value <= hi)
+
+
+def _new_file_ok(path: str | None) -> bool:
+    return path is None or (path != "" and not os.path.lexists(path) and _writable(os.path.realpath(path)))
+
+
+def _live_problems(ns) -> list[str]:
+    """``uavpose live``: URLs pymavlink takes (two different ones), a rate in (0, 1000] Hz, a lag in
+    [0, 5] s, a positive idle time, a log file that does not exist yet."""
+    bad = []
+    if not (_url_ok(ns.mavlink, optional=False) and _url_ok(ns.vo_in)) or ns.vo_in == ns.mavlink:
+        bad.append(f"--mavlink {ns.mavlink!r} --vo-in {ns.vo_in!r}")
+    if not (_in(ns.rate, 0, 1000, True) and _in(ns.lag, 0, 5) and _in(ns.idle_exit, 0, 1e6, True)):
+        bad.append(f"--rate {ns.rate} --lag {ns.lag} --idle-exit {ns.idle_exit}")
+    if not _new_file_ok(ns.log):
+        bad.append(f"--log {ns.log!r}: exists, empty or not writable")
+    return bad
+
+
+def _replay_problems(ns) -> list[str]:
+    """``uavpose replay-mavlink``: URLs, a speed in (0, 1000], fractions in [0, 0.99], a positive
+    duration, a VO loss 0 <= T0 < T1, a record file that does not exist yet."""
+    bad = []
+    if not (_url_ok(ns.to, optional=False) and _url_ok(ns.vo_to)):
+        bad.append(f"--to {ns.to!r} --vo-to {ns.vo_to!r}")
+    if not (_in(ns.speed, 0, 1000, True) and all(_in(v, 0, 0.99) for v in (ns.loss, ns.duplicate, ns.reorder))
+            and _in(ns.duration, 0, 1e7, True) and _in(ns.linger, 0, 3600)):
+        bad.append(f"--speed {ns.speed} --loss {ns.loss} --duplicate {ns.duplicate} --reorder {ns.reorder}")
+    if ns.vo_loss is not None and not (_finite(ns.vo_loss) and 0 <= ns.vo_loss[0] < ns.vo_loss[1]):
+        bad.append(f"--vo-loss {ns.vo_loss}")
+    if not _new_file_ok(ns.record):
+        bad.append(f"--record {ns.record!r}: exists, empty or not writable")
     return bad
 
 

@@ -85,7 +85,7 @@ class TestPhases:
         ds = simulate("paper-outdoor", 1)  # its second climb (18-26 s) is within the sonar's reach
         runs = {}
         for flag in (False, True):
-            cfg = Config()
+            cfg = Config(vision=VisionConfig(scale_mode="takeoff"))  # the WLS applied in flight: the paper's phase
             cfg = dataclasses.replace(cfg, scale=dataclasses.replace(cfg.scale, reestimate_in_flight=flag))
             runs[flag] = run_pipeline(ds, cfg).scale
         off, on = runs[False], runs[True]
@@ -215,7 +215,7 @@ def test_markov_visual_pose_jacobian_matches_numeric_derivative(slow_frame, trac
 
     ds, res, est = _markov_run(slow_frame=slow_frame, track_length_m=track_length_m)
     kf = est.kf
-    names = {"theta_WV", "p_WC0", "lambda", "vo_slow", "vo_drift_C", "vo_scale_path", "vo_drift_W"}
+    names = {"theta_WV", "p_WC0", "lambda", "vo_slow", "vo_drift_C", "vo_scale_path", "vo_drift_W", "t_d"}  # t_d: 3.9
     assert {b.name for b in kf.aug} == (names | {"vo_track"} if track_length_m else names)
     kf.aug_x["vo_slow"][:3] = np.array([0.3, -0.1, 0.8])  # away from zero, so every term counts
     track_W = np.zeros(3)
@@ -250,7 +250,7 @@ def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_
     ds = simulate("short-flight", 0)
     out = {}
     for after_s in (3.0, 0.0):
-        cfg = Config()
+        cfg = Config(vision=VisionConfig(scale_mode="takeoff"))  # the acceptance gates fusion in the paper's phase only
         cfg = dataclasses.replace(cfg, scale=dataclasses.replace(cfg.scale, max_rel_sigma=1e-6, accept_after_s=after_s))
         res = run_pipeline(ds, cfg)
         out[after_s] = (scale_summary(res), res.counts["vo"].used, res.scale.pairs)
@@ -265,7 +265,7 @@ def test_a_scale_that_never_reaches_max_rel_sigma_is_accepted_once_the_climb_is_
 
 @pytest.mark.slow
 def test_markov_model_keeps_the_scale_and_counts():
-    ds, res, _ = _markov_run("paper-outdoor", 0)
+    ds, res, est = _markov_run("paper-outdoor", 0)
     sc = res.scale
     lam_true = ds.meta["scale_truth"]
     assert abs(sc.value / lam_true - 1.0) < 0.02
@@ -274,7 +274,9 @@ def test_markov_model_keeps_the_scale_and_counts():
     c = res.counts["vo"]
     assert c.read == c.used + c.gated + c.unused + c.late + c.dropped and c.used > 0.8 * c.read
     lam0, _ = res.vo_alone_frame
-    assert lam0 == sc.log[0][1]  # VO alone keeps the take-off's values
+    # VO alone keeps the paper's take-off WLS (lambda's first value, from 3 pairs, is only its prior)
+    assert lam0 == est.vision.takeoff_lambda != sc.log[0][1]
+    assert abs(lam0 / lam_true - 1.0) < 0.02
 
 
 def test_an_isolated_range_echo_is_never_fused_and_counted_gated():
@@ -316,3 +318,22 @@ def test_imu_samples_beyond_any_sensors_range_are_skipped_and_counted():
     assert res.counts["imu"].dropped == 2 and res.counts["imu"].read == clean.counts["imu"].read
     assert len(res.t_s) == len(clean.t_s) - 2
     assert np.abs(res.p_WB[-1] - clean.p_WB[-1]).max() < 0.05
+
+
+def test_vo_attitude_fused_from_the_first_frame_and_its_position_once_lambda_is_a_state(short_run):
+    """vision.scale_mode "state" (default): the VO's attitude is fused from the segment's first
+    frame, its position once lambda's prior (the first pairs' WLS) is known, lambda then a state
+    refined by every pose; "takeoff" (the paper's phase) fuses nothing before the acceptance."""
+    ds, res = short_run
+    kinds = {}
+    for r in res.innovations:
+        kinds.setdefault(r.kind, []).append(r.t_s)
+    first_vo = ds.vo.t_s[ds.vo.t_s >= res.t_s[0] - 1e-9][0]
+    assert min(kinds["visual_attitude"]) <= first_vo + 0.2
+    assert max(kinds["visual_attitude"]) < min(kinds["visual_pose"]) == pytest.approx(res.scale.fusing_since_s)
+    assert len(res.scale.log) > 100 and res.scale.log[0][1] != res.scale.value  # refined by the filter
+    assert abs(res.scale.value / ds.meta["scale_truth"] - 1.0) < 0.02
+    paper = run_pipeline(ds, Config(vision=VisionConfig(scale_mode="takeoff")))
+    assert not [r for r in paper.innovations if r.kind == "visual_attitude"]
+    assert min(r.t_s for r in paper.innovations if r.kind == "visual_pose") >= paper.scale.fusing_since_s
+    assert paper.scale.fusing_since_s > res.scale.fusing_since_s

@@ -20,7 +20,7 @@ LAYERS = {
     "filter": 1,
     "models": 2,
     "aiding": 3,
-    "align": 4, "align_motion": 4, "estimator": 5, "pipeline": 6,
+    "align": 4, "align_motion": 4, "estimator": 5, "pipeline": 6, "online": 6, "replay": 6,
     "io": 7, "eval": 7, "sim": 7, "vo": 7,
     "app": 8,
     "cli": 9,

@@ -78,11 +78,15 @@ def not_static_because(imu: ImuStream, window: StaticWindow, cfg: Config) -> str
     return None
 
 
-def first_static_run(t: np.ndarray, window_s: float, min_static_s: float, is_static) -> StaticWindow | None:
+def first_static_run(t: np.ndarray, window_s: float, min_static_s: float, is_static,
+                     origin_s: float | None = None) -> StaticWindow | None:
     """The first run of sliding windows (step a quarter window) for which ``is_static(i0, i1)``
-    holds on the samples ``[i0, i1)``, lasting ``min_static_s``; None if there is none."""
+    holds on the samples ``[i0, i1)``, lasting ``min_static_s``; None if there is none.
+    ``origin_s``: the windows start on the grid of a longer record beginning then (``t`` is its
+    tail: the same windows as the whole record's from ``t[0]`` on); default ``t[0]``."""
     run_start = run_end = None
-    for s in np.arange(t[0], t[-1] - window_s + 1e-9, window_s / 4.0):
+    starts = np.arange(t[0] if origin_s is None else origin_s, t[-1] - window_s + 1e-9, window_s / 4.0)
+    for s in starts[starts >= t[0]] if origin_s is not None else starts:
         i0, i1 = np.searchsorted(t, [s, s + window_s])
         if i1 - i0 >= 3 and is_static(i0, i1):
             run_start = s if run_start is None else run_start
@@ -96,8 +100,9 @@ def first_static_run(t: np.ndarray, window_s: float, min_static_s: float, is_sta
     return None
 
 
-def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
-    """First run of static sliding windows (step a quarter window) lasting ``min_static_s``."""
+def find_static_window(imu: ImuStream, cfg: Config, origin_s: float | None = None) -> StaticWindow:
+    """First run of static sliding windows (step a quarter window) lasting ``min_static_s``;
+    ``origin_s``: ``imu`` is the tail of a record that began then (:func:`first_static_run`)."""
     a: AlignConfig = cfg.align
     acc_thr, gyro_thr = static_thresholds(cfg)
     acc_norm = np.linalg.norm(imu.acc_m_s2, axis=1)
@@ -108,7 +113,7 @@ def find_static_window(imu: ImuStream, cfg: Config) -> StaticWindow:
         return bool(an.std() < acc_thr and gyro_norm[i0:i1].mean() < gyro_thr
                     and abs(an.mean() - cfg.filter.gravity_m_s2) < a.acc_norm_tol_m_s2)
 
-    window = first_static_run(imu.t_s, a.window_s, a.min_static_s, static)
+    window = first_static_run(imu.t_s, a.window_s, a.min_static_s, static, origin_s)
     if window is not None:
         return window
     raise InputError(

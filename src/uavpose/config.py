@@ -127,13 +127,25 @@ class ScaleConfig:
     # centimetres and hurts one with a metre-level slow error (evidence: docs/design.md 11.12).
     # vision.vo_error_model "markov" refines lambda in the filter instead.
     reestimate_in_flight: bool = True
+    # vision.scale_mode "state": lambda becomes a filter state once prior_min_pairs pairs give a
+    # WLS with sigma/lambda <= prior_max_rel_sigma; its prior sigma is that sigma times
+    # prior_sigma_factor (a few pairs' own sigma is itself uncertain), at least prior_min_rel_sigma
+    # of lambda (docs/design.md 6) [-]
+    # In that mode the pairs are gated by prior_min_dh_m instead of min_dh_m: the WLS gives the
+    # prior only, and with height_source "filter" a 5 cm change is several sigma of the heights [m]
+    prior_min_dh_m: float = 0.05
+    prior_min_pairs: int = 3
+    prior_max_rel_sigma: float = 0.2
+    prior_sigma_factor: float = 2.0
+    prior_min_rel_sigma: float = 0.02
 
     def __post_init__(self) -> None:
-        _check(self, "scale", positive=("pair_dt_s", "max_rel_sigma", "outlier_sigma", "max_tilt_rad"),
-               non_negative=("min_dh_m", "accept_after_s"))
+        _check(self, "scale", positive=("pair_dt_s", "max_rel_sigma", "outlier_sigma", "max_tilt_rad",
+                                        "prior_max_rel_sigma", "prior_sigma_factor", "prior_min_rel_sigma"),
+               non_negative=("min_dh_m", "accept_after_s", "prior_min_dh_m"))
         if not 0.0 < self.gamma <= 1.0:
             raise ConfigError(f"scale.gamma: expected in (0, 1], got {self.gamma!r}")
-        for name in ("min_pairs", "end_frames"):
+        for name in ("min_pairs", "end_frames", "prior_min_pairs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"scale.{name}: expected >= 1, got {getattr(self, name)!r}")
         _one_of("scale.height_source", self.height_source, ("range", "filter"))
@@ -163,6 +175,12 @@ class VisionConfig:
     # part is vo_white_* plus an along-track error growing with speed. Sizes: the VO's own error
     # figures (defaults: the paper-outdoor emulator's, sim/config.py VoSimConfig).
     vo_error_model: str = "white"
+    # "state": lambda and T_WV are filter states from the VO segment's first frame: its attitude
+    # is fused at once, its position once lambda's prior is known (scale.prior_*), lambda then
+    # refined by the range and the motion (docs/design.md 6, 7). "takeoff": the paper's scale
+    # phase: no VO pose fused until the take-off's WLS is accepted (scale.min_pairs,
+    # max_rel_sigma), lambda then fixed (white) or a state from then on (markov).
+    scale_mode: str = "state"
     # Slow position error, a second-order Gauss-Markov process in the distance travelled, sized
     # per camera axis. vo_slow_frame "camera": a process in C that turns with the camera (the
     # paper-outdoor emulator's default); "map": built up in V along the camera's axes of the
@@ -196,18 +214,27 @@ class VisionConfig:
     # poses' mean position residual, rather than the VO rejected for the rest of the flight.
     # Short, so that the INS drifts little meanwhile; 0: never [s]
     vo_reset_after_s: float = 0.5
+    # The camera-IMU time offset t_d (docs/design.md 3.9): a VO pose stamped t on the camera clock
+    # shows the body at t + t_d on the IMU clock (Kalibr's timeshift_cam_imu, OpenVINS's and
+    # VINS-Mono's td). A filter state from the first VO pose fused, with this prior [s]
+    time_offset_s: float = 0.0
+    # ... and this prior one-sigma; 0: not a state, every VO pose advanced by time_offset_s [s]
+    time_offset_sigma_s: float = 0.05
 
     def __post_init__(self) -> None:
         _check(self, "vision", positive=("sigma_p_m", "sigma_theta_rad", "range_sigma_m", "vo_slow_length_m",
                                          "vo_white_p_C_m", "vo_white_theta_C_rad", "vo_track_ref_speed_m_s"),
                non_negative=("range_consistency_m", "vo_slow_sigma_C_m", "vo_att_drift_C_rad_sqrt_s",
                              "vo_track_white_m", "scale_rw_sqrt_s", "vo_pos_drift_m_sqrt_s", "vo_reset_after_s",
-                             "range_stuck_s"))
+                             "range_stuck_s", "time_offset_sigma_s"))
         _one_of("vision.vo_slow_order", self.vo_slow_order, (1, 2))
         _one_of("vision.vo_error_model", self.vo_error_model, ("white", "markov"))
+        _one_of("vision.scale_mode", self.scale_mode, ("state", "takeoff"))
         _one_of("vision.vo_slow_frame", self.vo_slow_frame, ("camera", "map"))
         if not self.vo_track_length_m >= 0.0:
             raise ConfigError(f"vision.vo_track_length_m: expected >= 0 (0: white), got {self.vo_track_length_m!r}")
+        if not (isinstance(self.time_offset_s, (int, float)) and math.isfinite(self.time_offset_s)):
+            raise ConfigError(f"vision.time_offset_s: expected a finite number of seconds, got {self.time_offset_s!r}")
         if self.vo_track_order not in (1, 2):
             raise ConfigError(f"vision.vo_track_order: expected 1 or 2, got {self.vo_track_order!r}")
 
@@ -219,9 +246,40 @@ class FilterConfig:
     gravity_m_s2: float = 9.81
     gate_probability: float = 0.999  # chi-square gate of every update [-]
     snapshot_period_s: float = 1.0  # full (x, P) kept this often for consistency checks [s]
+    # Streaming (uavpose.online, docs/design.md 8.1): a measurement stamped up to this long before
+    # the newest IMU sample is fused at its own time (rewind and re-run); older ones are late [s]
+    delay_horizon_s: float = 0.5
+    checkpoint_period_s: float = 0.2  # the estimator is copied this often for the rewind (benchmarks/online_buffer.py) [s]
 
     def __post_init__(self) -> None:
-        _check(self, "filter", positive=("gravity_m_s2", "snapshot_period_s"), fraction=("gate_probability",))
+        _check(self, "filter", positive=("gravity_m_s2", "snapshot_period_s"), fraction=("gate_probability",),
+               non_negative=("delay_horizon_s", "checkpoint_period_s"))
+
+
+@dataclass(frozen=True)
+class StillConfig:
+    """Stillness updates after the alignment (docs/design.md 5.5): a causal detector over the last
+    ``window_s`` of IMU samples, relative to the alignment window's own noise floor."""
+
+    mode: str = "auto"  # "auto": on when the position is otherwise unaided (no VO, no range); "on"; "off"
+    window_s: float = 0.5  # detector window [s]
+    period_s: float = 0.1  # one update per this while still [s]
+    factor: float = 3.0  # still if the window's scatter is below factor x the alignment window's [-]
+    acc_norm_tol_m_s2: float = 0.05  # and its mean |f| within this of the alignment window's [m/s^2]
+    acc_floor_m_s2: float = 2e-3  # lower bound on the acc scatter threshold [m/s^2]
+    gyro_floor_rad_s: float = 2e-4  # lower bound on the gyro scatter threshold [rad/s]
+    velocity_sigma_m_s: float = 0.01  # zero-velocity noise [m/s]
+    # No update while the filter's speed is above both max_speed_m_s and moving_sigmas x its sigma: the filter
+    # is sure it moves (a steady cruise without vibration looks still to an IMU).
+    max_speed_m_s: float = 0.5  # [m/s]
+    moving_sigmas: float = 2.0  # [-]
+    gyro_bias_update: bool = True  # also the zero-rate pseudo-measurement of the gyro bias
+
+    def __post_init__(self) -> None:
+        _check(self, "still", positive=("window_s", "period_s", "factor", "acc_norm_tol_m_s2", "velocity_sigma_m_s",
+                                        "max_speed_m_s", "moving_sigmas"),
+               non_negative=("acc_floor_m_s2", "gyro_floor_rad_s"))
+        _one_of("still.mode", self.mode, ("auto", "on", "off"))
 
 
 @dataclass(frozen=True)
@@ -233,6 +291,7 @@ class Config:
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
+    still: StillConfig = field(default_factory=StillConfig)
 
     def __post_init__(self) -> None:
         # The filter's IMU noise, checked here and not in ImuConfig: a recording without noise

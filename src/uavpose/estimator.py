@@ -13,13 +13,14 @@ from .aiding.counts import StreamCounts
 from .aiding.mag import MagAiding
 from .aiding.range import RangeAiding
 from .aiding.scale import ScaleEstimator
+from .aiding.still import StillAiding, StillPlan
 from .aiding.vision import VisionAiding, valid_vo_pose
 from .aiding.vo_frame import VoAnchor
 from .align import AlignmentResult
 from .config import Config
 from .dataset import Calibration
 
-STREAMS = ("imu", "range", "vo", "mag")
+STREAMS = ("imu", "range", "vo", "mag", "zupt")
 
 
 @dataclass
@@ -34,12 +35,14 @@ class Estimator:
     use_mag_heading: bool = False
     fixed_vo_frame: tuple[float, np.ndarray] | None = None  # (lambda, T_WV) known by calibration
     counts: dict[str, StreamCounts] = field(default_factory=dict)
+    still_plan: StillPlan | None = None  # the run's stillness updates and their floor (aiding/still.py); None: none
 
     def __post_init__(self) -> None:
         self.kf = self.alignment.filter
         self.range = RangeAiding(self.cfg, self.calib, self.ground_z_m, self.use_range_height)
         self.vision = VisionAiding(self.cfg, self.calib, self.fixed_vo_frame)
         self.mag = MagAiding(self.cfg, self.calib, self.use_mag_heading)
+        self.still = StillAiding(self.cfg, None if self.still_plan is None else self.still_plan.floor)
         for s in STREAMS:
             self.counts[s] = StreamCounts()
 
@@ -86,6 +89,14 @@ class Estimator:
             return
         self.mag.fuse(self.kf, field_B, self.counts["mag"])
 
+    def push_zupt(self, t_s: float, gyro_mean_rad_s: np.ndarray) -> None:
+        """The IMU still over the detector's window ending now (:mod:`uavpose.aiding.still`):
+        zero velocity and, with ``still.gyro_bias_update``, zero rate with this mean gyro reading."""
+        self.counts["zupt"].read += 1
+        if self._late("zupt", t_s):
+            return
+        self.still.fuse(self.kf, gyro_mean_rad_s, self.counts["zupt"])
+
     # ------------------------------------------------------------ what the VO source holds
 
     @property
@@ -131,6 +142,11 @@ class Estimator:
     def vo_resets(self) -> list[float]:
         """Times T_WV was anchored again after the VO had been rejected for ``vision.vo_reset_after_s``."""
         return self.vision.resets
+
+    @property
+    def time_offset_log(self) -> list[tuple[float, float, float]]:
+        """``(t, t_d, sigma)`` [s] after each accepted VO pose (docs/design.md 3.9)."""
+        return self.vision.time_offset.log
 
     def vo_alone_frame(self) -> tuple[float, np.ndarray] | None:
         """``(lambda, T_WV)`` for VO alone (:meth:`uavpose.aiding.vision.VisionAiding.vo_alone_frame`)."""

@@ -5,7 +5,7 @@ ESKF after alignment. :func:`run_pipeline` runs a whole :class:`~uavpose.dataset
 it: the IMU is pushed in batches between measurements (the compiled kernel), each measurement at
 its own time (the IMU step split there, the sample interpolated). What the run produced comes back
 as a :class:`RunResult` of plain records, copied from the estimator once at the end.
-:func:`replay_scale_phase` runs it again over the scale phase with the VO poses buffered then.
+:func:`uavpose.replay.replay_scale_phase` runs it again over the scale phase (an offline option).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .aiding.scale import ScalePair
+from .aiding.still import StillPlan, plan_stillness
 from .aiding.vo_frame import VoAnchor
 from .align import AlignmentResult, StaticWindow
 from .align_motion import align, as_window, find_alignment_window
@@ -33,16 +34,18 @@ from .models.range_height import tilt_cosine
 log = logging.getLogger(__name__)
 
 __all__ = ["AlignmentRecord", "EventKind", "MeasurementEvent", "RunResult", "ScaleRecord", "StreamCounts",
-           "measurement_events", "replay_scale_phase", "run_estimator", "run_pipeline", "scale_in_use"]
+           "beyond_sensor_range", "measurement_events", "run_estimator", "run_pipeline",
+           "start_estimator", "within_sensor_range"]
 
 
 class EventKind(IntEnum):
     """A measurement's stream. The values order measurements that share a time stamp: range,
-    then VO, then magnetometer (after the IMU, which is pushed up to and including that time)."""
+    then VO, then magnetometer, then stillness (after the IMU, which is pushed up to and including that time)."""
 
     RANGE = 0
     VO = 1
     MAG = 2
+    ZUPT = 3  # the IMU still over the window ending at that sample (aiding/still.py)
 
     @property
     def stream(self) -> str:
@@ -115,6 +118,8 @@ class RunResult:
     ins_alone: dict[str, np.ndarray]
     vo_world: dict[str, np.ndarray] | None
     snapshots: tuple[tuple[float, np.ndarray, np.ndarray], ...]  # (t, nominal x (16), P (15x15)) ~1 Hz, for NEES
+    time_offset: tuple[tuple[float, float, float], ...] = ()  # (t, t_d, sigma) [s] after each accepted VO pose (3.9)
+    stillness: dict = dataclasses.field(default_factory=dict)  # StillPlan.record: the stillness updates
 
 
 def _ground_height(ds: Dataset, alignment: AlignmentResult, cfg: Config) -> float:
@@ -158,45 +163,61 @@ def run_estimator(
 ) -> tuple[RunResult, Estimator]:
     """:func:`run_pipeline`, and the estimator as the data left it (to push more samples into)."""
     cfg = cfg or Config()
-    ds, n_corrupt = _within_sensor_range(ds, cfg)
-    window = as_window(align_window) if align_window else find_alignment_window(ds.imu, cfg)
-    alignment = align(ds.imu, ds.mag, window, cfg, ds.calib.mag_inclination_rad, ds.calib.mag_declination_rad)
-    est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
-                    use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
-                    fixed_vo_frame=fixed_vo_frame)
+    ds, n_corrupt = within_sensor_range(ds, cfg)
+    est, window = start_estimator(ds, cfg, align_window, fixed_vo_frame)
+    alignment, still = est.alignment, est.still_plan
     est.kf.reference_update = reference_update
     imu = ds.imu
     k_start = int(np.searchsorted(imu.t_s, est.kf.t_s, side="right"))
     ins_alone = _ins_alone(est.kf, imu, k_start)
-    events = measurement_events(ds, est.kf.t_s, with_mag=est.use_mag_heading, vo_from=window.t_start_s)
+    events = measurement_events(ds, est.kf.t_s, with_mag=est.use_mag_heading, vo_from=window.t_start_s, still_rows=still.rows)
     _count_unfused(ds, est, window.t_start_s)
     est.counts["imu"].read += n_corrupt
     est.counts["imu"].dropped += n_corrupt
     out = _Outputs(len(imu) - k_start)
-    snapshots = _run_events(ds, est, events, out, k_start, cfg.filter.snapshot_period_s)
+    snapshots = _run_events(ds, est, events, out, k_start, cfg.filter.snapshot_period_s, still)
     out.finish()
     t_out = imu.t_s[k_start:]
     gaps = np.r_[False, np.diff(t_out) > cfg.imu.max_gap_periods / cfg.imu.rate_hz]
     res = RunResult(
         t_out, out.p, out.q, out.v, out.b_a, out.b_g, out.sigma, gaps,
-        AlignmentRecord(window, alignment.used_magnetometer),
+        AlignmentRecord(window, est.alignment.used_magnetometer),
         counts={k: dataclasses.replace(c) for k, c in est.counts.items()},
         update_counts=est.kf.counts,
         innovations=tuple(est.kf.innovations), scale=_scale_record(est), anchor=est.anchor,
         fusion_anchor=est.fusion_anchor,
         vo_alone_frame=est.vo_alone_frame(), vo_resets=tuple(est.vo_resets),
         range_stuck_at=tuple(est.range_stuck_at), covariance_repairs=est.kf.covariance_repairs, config=cfg, ins_alone=ins_alone, vo_world=_vo_world(ds, est),
-        snapshots=tuple(snapshots))
+        snapshots=tuple(snapshots), time_offset=tuple(est.time_offset_log), stillness=still.record(cfg))
     return res, est
 
 
-def _within_sensor_range(ds: Dataset, cfg: Config) -> tuple[Dataset, int]:
-    """``ds`` without the IMU samples beyond any UAV IMU's range (``imu.gyro_range_rad_s``,
-    ``imu.acc_range_m_s2``: corrupt values, one of which would throw the INS kilometres), and
-    how many there were; the filter integrates across the gap they leave."""
+def start_estimator(ds: Dataset, cfg: Config, align_window: tuple[float, float] | StaticWindow | None = None,
+                    fixed_vo_frame: tuple[float, np.ndarray] | None = None) -> tuple[Estimator, StaticWindow]:
+    """The estimator as the alignment hands it over (docs/design.md section 8, step 1) and the
+    static window; ``ds`` already :func:`within_sensor_range`."""
+    window = as_window(align_window) if align_window else find_alignment_window(ds.imu, cfg)
+    alignment = align(ds.imu, ds.mag, window, cfg, ds.calib.mag_inclination_rad, ds.calib.mag_declination_rad)
+    still = plan_stillness(ds.imu, cfg, (window.t_start_s, window.t_end_s, window.in_motion), alignment.filter.x.b_g,
+                           alignment.filter.t_s, ds.vo is not None, ds.range is not None)
+    est = Estimator(cfg, ds.calib, alignment, ground_z_m=_ground_height(ds, alignment, cfg),
+                    use_range_height=cfg.vision.use_range_height, use_mag_heading=cfg.vision.use_mag_heading,
+                    fixed_vo_frame=fixed_vo_frame, still_plan=still)
+    return est, window
+
+
+def beyond_sensor_range(imu: ImuStream, cfg: Config) -> np.ndarray:
+    """Which IMU samples are beyond any UAV IMU's range (``imu.gyro_range_rad_s``,
+    ``imu.acc_range_m_s2``): corrupt values, one of which would throw the INS kilometres."""
+    return ((np.abs(imu.gyro_rad_s) > cfg.imu.gyro_range_rad_s).any(axis=1)
+            | (np.abs(imu.acc_m_s2) > cfg.imu.acc_range_m_s2).any(axis=1))
+
+
+def within_sensor_range(ds: Dataset, cfg: Config) -> tuple[Dataset, int]:
+    """``ds`` without the IMU samples :func:`beyond_sensor_range`, and how many there were (warned);
+    the filter integrates across the gap they leave."""
     imu = ds.imu
-    bad = ((np.abs(imu.gyro_rad_s) > cfg.imu.gyro_range_rad_s).any(axis=1)
-           | (np.abs(imu.acc_m_s2) > cfg.imu.acc_range_m_s2).any(axis=1))
+    bad = beyond_sensor_range(imu, cfg)
     n = int(bad.sum())
     if n == 0:
         return ds, 0
@@ -240,7 +261,7 @@ class _Outputs:
 
 
 def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out: _Outputs, k_start: int,
-                snapshot_period_s: float) -> list[tuple[float, np.ndarray, np.ndarray]]:
+                snapshot_period_s: float, still: StillPlan) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """Push the IMU up to each measurement, then the measurement; the IMU left after the last one.
     Returns the ~1 Hz snapshots of the state and its covariance."""
     imu, kf = ds.imu, est.kf
@@ -259,7 +280,7 @@ def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out
             break
         kf.predict_to(ev.t_s, imu.t_s[k], imu.gyro_rad_s[k], imu.acc_m_s2[k])
         try:
-            _push(ds, est, ev)
+            _push(ds, est, ev, still)
         except FilterError as e:  # updates are refused in aiding (fuse_or_refuse); this is the rest
             est.counts[ev.kind.stream].dropped += 1
             log.warning("%s at t = %.3f s dropped, the filter failed on it: %s", ev.kind.stream, ev.t_s, e)
@@ -271,9 +292,11 @@ def _run_events(ds: Dataset, est: Estimator, events: list[MeasurementEvent], out
     return snapshots
 
 
-def _push(ds: Dataset, est: Estimator, ev: MeasurementEvent) -> None:
+def _push(ds: Dataset, est: Estimator, ev: MeasurementEvent, still: StillPlan) -> None:
     """One measurement into the estimator, at the filter's current time ``ev.t_s``."""
-    if ev.kind is EventKind.RANGE:
+    if ev.kind is EventKind.ZUPT:
+        est.push_zupt(ev.t_s, still.gyro_mean[ev.index])
+    elif ev.kind is EventKind.RANGE:
         est.push_range(ev.t_s, float(ds.range.range_m[ev.index]))
     elif ev.kind is EventKind.VO:
         est.push_vo(ev.t_s, ds.vo.p_VC[ev.index], ds.vo.q_VC[ev.index], int(ds.vo.segment[ev.index]))
@@ -281,11 +304,12 @@ def _push(ds: Dataset, est: Estimator, ev: MeasurementEvent) -> None:
         est.push_mag(ev.t_s, ds.mag.field_B[ev.index])
 
 
-def measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
-                       vo_from: float = -np.inf) -> list[MeasurementEvent]:
+def measurement_events(ds: Dataset, t_from: float, with_mag: bool = True, vo_from: float = -np.inf,
+                       still_rows: np.ndarray | None = None) -> list[MeasurementEvent]:
     """Every measurement after ``t_from``, in time order (ties: by :class:`EventKind`, then row);
     VO from ``vo_from`` (the static window's start) to ``t_from``, kept from before the filter
-    starts, enters at ``t_from``: the body is still in the window, so the pose there is the pose then."""
+    starts, enters at ``t_from``: the body is still in the window, so the pose there is the pose then.
+    ``still_rows``: the IMU samples after which a stillness update is made (aiding/still.py)."""
     t_parts, kinds, rows = [], [], []
 
     def add(t_s: np.ndarray, kind: EventKind, sel: np.ndarray) -> None:
@@ -300,6 +324,10 @@ def measurement_events(ds: Dataset, t_from: float, with_mag: bool = True,
         add(np.maximum(ds.vo.t_s, t_from), EventKind.VO, ds.vo.t_s >= vo_from)
     if ds.mag is not None and with_mag:
         add(ds.mag.t_s, EventKind.MAG, ds.mag.t_s > t_from)
+    if still_rows is not None and len(still_rows):
+        t_parts.append(ds.imu.t_s[still_rows])
+        kinds.append(np.full(len(still_rows), int(EventKind.ZUPT)))
+        rows.append(np.asarray(still_rows))
     if not t_parts:
         return []
     t, kind, row = np.concatenate(t_parts), np.concatenate(kinds), np.concatenate(rows)
@@ -324,7 +352,8 @@ def _scale_record(est: Estimator) -> ScaleRecord:
 
 
 def _vo_world(ds: Dataset, est: Estimator) -> dict[str, np.ndarray] | None:
-    """VO alone, scaled by the estimated scale and put in W by the filter's ``T_WV``; body poses."""
+    """VO alone, scaled by the estimated scale and put in W by the filter's ``T_WV``; body poses,
+    stamped on the IMU clock by the final t_d (docs/design.md 3.9)."""
     if ds.vo is None or est.anchor is None:
         return None
     sel = ds.vo.segment == est.anchor.segment
@@ -334,50 +363,4 @@ def _vo_world(ds: Dataset, est: Estimator) -> dict[str, np.ndarray] | None:
     R_WB = T_WV[:3, :3] @ R_VC @ R_BC.T
     p_WC = (T_WV[:3, :3] @ (lam * ds.vo.p_VC[sel]).T).T + T_WV[:3, 3]
     p_WB = p_WC - np.einsum("nij,j->ni", R_WB, p_BC)
-    return {"t_s": ds.vo.t_s[sel], "p_WB": p_WB, "q_WB": rots_to_quats(R_WB)}
-
-
-# ------------------------------------------------------------------ the scale phase again, offline
-
-
-def scale_in_use(res: RunResult) -> tuple[np.ndarray, np.ndarray]:
-    """The scale and its sigma the filter used at each output time (NaN before it was accepted),
-    from the log of applied values (the current VO segment's)."""
-    sc = res.scale
-    lam = np.full(len(res.t_s), np.nan)
-    sig = np.full(len(res.t_s), np.nan)
-    if sc.value is None or sc.fusing_since_s is None:
-        return lam, sig
-    log = sc.log or ((sc.fusing_since_s, sc.value, sc.sigma),)
-    times = np.array([t for t, _, _ in log])
-    idx = np.searchsorted(times, res.t_s, side="right") - 1
-    ok = (idx >= 0) & (res.t_s >= sc.fusing_since_s)
-    lam[ok] = np.array([v for _, v, _ in log])[idx[ok]]
-    sig[ok] = np.array([v for _, _, v in log])[idx[ok]]
-    return lam, sig
-
-
-def replay_scale_phase(ds: Dataset, cfg: Config, res: RunResult) -> tuple[RunResult, dict | None]:
-    """The scale phase again with the VO poses it buffered, once the scale is known (docs/design.md 8).
-
-    While the scale is collected no VO pose is fused and the INS with the range drifts (metres in
-    ten seconds with a MEMS IMU). Offline, the poses buffered then are used: a second pass from
-    the same alignment with ``fixed_vo_frame`` = (the scale accepted at ``fusing_since_s``, its
-    ``T_WV``) gives the output before ``fusing_since_s``; from then on the first (causal) pass is
-    kept, with its later re-estimates of the scale. Returns the mixed result and what was
-    replayed (``mask``: the rows replaced), or ``res`` and None when nothing was. The counts,
-    scale and innovations of the result are the causal pass's."""
-    since = res.scale.fusing_since_s
-    if since is None or res.anchor is None or res.anchor.segment != 0 or len(res.t_s) == 0:
-        return res, None
-    lam = scale_in_use(res)[0]
-    lam_acc = float(lam[int(np.argmax(np.isfinite(lam)))])
-    first = run_pipeline(ds, cfg, align_window=res.alignment.window,
-                         fixed_vo_frame=(lam_acc, res.fusion_anchor.T_WV(lam_acc)))
-    sel = res.t_s < since
-    if len(first.t_s) != len(res.t_s) or not sel.any():
-        return res, None
-    mix = {name: np.where(sel.reshape((-1,) + (1,) * (getattr(res, name).ndim - 1)), getattr(first, name), getattr(res, name))
-           for name in ("p_WB", "q_WB", "v_WB", "b_a", "b_g", "sigma", "imu_gap")}
-    info = {"replayed": True, "rows": int(sel.sum()), "until_s": since, "scale": lam_acc, "mask": sel}
-    return dataclasses.replace(res, **mix), info
+    return {"t_s": ds.vo.t_s[sel] + est.vision.time_offset.value_s, "p_WB": p_WB, "q_WB": rots_to_quats(R_WB)}

@@ -162,3 +162,29 @@ def test_recency_weights() -> None:
     for k in range(3):
         est.add(k, k + 0.5, 0.5 / LAMBDA, 0.5)
     np.testing.assert_allclose(est.weights(), [0.81, 0.9, 1.0])
+
+
+def test_the_prior_of_lambda_as_a_state_needs_pairs_and_is_inflated() -> None:
+    """ScaleEstimator.prior (vision.scale_mode "state"): none before prior_min_pairs pairs or with
+    sigma/lambda above prior_max_rel_sigma; then the WLS value with its sigma times
+    prior_sigma_factor, at least prior_min_rel_sigma of lambda."""
+    rng = np.random.default_rng(SEED)
+    cfg = ScaleConfig(min_dh_m=0.0, prior_min_pairs=3, prior_max_rel_sigma=0.2, prior_sigma_factor=2.0,
+                      prior_min_rel_sigma=0.02)
+    est = ScaleEstimator(cfg)
+    z, h = _pairs(rng, 6, sigma_h=0.02)
+    for k in range(2):
+        est.add(k * 0.5, k * 0.5 + 0.5, z[k], h[k])
+        assert est.prior() is None
+    est.add(1.0, 1.5, z[2], h[2])
+    lam, sig = est.estimate()
+    prior = est.prior()
+    assert prior is not None and prior[0] == lam and prior[1] == max(2.0 * sig, 0.02 * lam)
+    noisy = ScaleEstimator(ScaleConfig(min_dh_m=0.0, prior_max_rel_sigma=1e-4))
+    for k in range(6):
+        noisy.add(k * 0.5, k * 0.5 + 0.5, z[k], h[k])
+    assert noisy.n_used == 6 and noisy.prior() is None  # sigma/lambda above the limit
+    exact = ScaleEstimator(cfg)
+    for k in range(3):
+        exact.add(k * 0.5, k * 0.5 + 0.5, z[k], LAMBDA * z[k])
+    assert exact.prior() == pytest.approx((LAMBDA, 0.02 * LAMBDA))  # a zero WLS sigma: the floor

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 import re
 import shutil
 import signal
@@ -174,6 +175,35 @@ def test_a_batch_of_one_failing_task(tmp_path):
     assert (tmp_path / "out" / "batch_report.html").read_text().count("<img") == 3
 
 
+def _ray_that_does_not_start(mp: pytest.MonkeyPatch) -> None:
+    ray = pytest.importorskip("ray")
+    mp.setattr(batch_engine, "ray_available", lambda: True)
+    mp.setattr(ray, "is_initialized", lambda: False)
+
+    def init(**kw):
+        raise RuntimeError("Timed out waiting for file /tmp/ray/session_x/gcs_server_port")
+
+    mp.setattr(ray, "init", init)
+
+
+def test_a_local_ray_that_does_not_start_leaves_the_batch_to_the_pool(tmp_path, monkeypatch, caplog):
+    """engine auto: a local Ray that times out (as on a loaded machine) is said once and the pool
+    runs the tasks; engine ray, asked for by name, is refused with Ray's line instead."""
+    _ray_that_does_not_start(monkeypatch)
+    spec = tmp_path / "spec.yaml"
+    (tmp_path / "rec" / "mav0" / "imu0").mkdir(parents=True)
+    (tmp_path / "rec" / "mav0" / "imu0" / "data.csv").write_text("#timestamp\n")
+    spec.write_text("recordings:\n  - {input: rec, name: empty}\nreports: false\n")
+    with caplog.at_level("WARNING", logger="uavpose.app.batch_engine"):
+        s = run_batch(spec, tmp_path / "out", workers=1)
+    assert s["engine"] == "process" and s["ran"] == 1 and [f["name"] for f in s["failed"]] == ["empty__default"]
+    assert [r.getMessage() for r in caplog.records] == [
+        "a local Ray did not start: RuntimeError: Timed out waiting for file /tmp/ray/session_x/gcs_server_port; "
+        "the batch runs on a local process pool instead"]
+    with pytest.raises(batch_engine.RayStartError, match="^a local Ray did not start: RuntimeError: Timed out"):
+        run_batch(spec, tmp_path / "out2", workers=1, engine="ray")
+
+
 SRC = Path(__file__).resolve().parents[2] / "src"
 
 
@@ -188,6 +218,10 @@ def ray_head():
     pytest.importorskip("ray")
     port = _free_port()
     temp = tempfile.mkdtemp(prefix="rayt", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    # Ray >= 2.61 starts a head with token authentication only: one token for the head and this
+    # driver (``ray get-auth-token --generate`` does the same for a user's cluster)
+    token_before = os.environ.get("RAY_AUTH_TOKEN")
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
     cmd = [str(Path(sys.executable).parent / "ray"), "start", "--head", "--block", f"--port={port}",
            "--node-ip-address=127.0.0.1", "--num-cpus=2", "--include-dashboard=false", f"--temp-dir={temp}",
@@ -203,6 +237,10 @@ def ray_head():
         os.killpg(head.pid, signal.SIGKILL)
         pytest.fail("the Ray head did not open its port within 120 s")
     yield {"address": f"127.0.0.1:{port}", "session": head.pid}
+    if token_before is None:
+        os.environ.pop("RAY_AUTH_TOKEN", None)
+    else:
+        os.environ["RAY_AUTH_TOKEN"] = token_before
     os.killpg(head.pid, signal.SIGTERM)
     try:
         head.wait(5)

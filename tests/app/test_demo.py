@@ -19,20 +19,30 @@ from uavpose.eval.table2 import PAPER_TABLE2
 FUSED_BOUND = {ax: PAPER_TABLE2["fused"][ax]["rmse"] for ax in ("x", "y", "roll", "pitch", "yaw")}
 ORB = {ax: PAPER_TABLE2["ORB-SLAM"][ax]["rmse"] for ax in ("x", "y", "roll", "pitch", "yaw")}
 
+# The default demo's 10 seeds and the map demo's 10 are minutes each: each is run once, by one
+# xdist worker (the README's test command distributes by these groups), and the tests of one
+# seed or of the first four read the runs of the ten.
 pytestmark = pytest.mark.slow
+DEFAULT_RUNS = pytest.mark.xdist_group("demo-default")
+MAP_RUNS = pytest.mark.xdist_group("demo-map")
 
 
 @pytest.fixture(scope="module")
-def seed0():
-    return run_demo([0], None)
+def default_runs():
+    return run_demo(list(range(10)), None, report=False)
 
 
 @pytest.fixture(scope="module")
-def seeds10():
-    return run_demo(list(range(10)), None)["mean"]
+def seed0(default_runs):
+    return default_runs["seeds"][0]
 
 
-@pytest.fixture(params=["seed0", "seeds10"])
+@pytest.fixture(scope="module")
+def seeds10(default_runs):
+    return default_runs["mean"]
+
+
+@pytest.fixture(params=[pytest.param("seed0", marks=DEFAULT_RUNS), pytest.param("seeds10", marks=DEFAULT_RUNS)])
 def metrics(request):
     return request.getfixturevalue(request.param)
 
@@ -56,14 +66,15 @@ def test_fused_position_at_least_as_good_as_the_paper(metrics, ax):
     assert metrics["fused"][ax]["rmse"] <= FUSED_BOUND[ax]
 
 
-def test_the_demo_models_the_vo_error_and_beats_the_white_model():
+@DEFAULT_RUNS
+def test_the_demo_models_the_vo_error_and_beats_the_white_model(default_runs):
     """The demo's filter (vision.vo_error_model "markov") against the paper's white VO model on
     the same flights: seeds 0-3, fused horizontal RMSE sqrt(x^2 + y^2), mean over the seeds."""
     white = DemoConfig(estimator=Config())
     assert DemoConfig().estimator.vision.vo_error_model == "markov"
     horiz = {}
-    for name, cfg in (("markov", DemoConfig()), ("white", white)):
-        seeds = run_demo(list(range(4)), None, cfg, report=False)["seeds"]
+    for name, seeds in (("markov", default_runs["seeds"][:4]),
+                        ("white", run_demo(list(range(4)), None, white, report=False)["seeds"])):
         horiz[name] = np.mean([np.hypot(m["fused"]["x"]["rmse"], m["fused"]["y"]["rmse"]) for m in seeds])
     assert horiz["markov"] < 0.8 * horiz["white"], horiz
 
@@ -125,6 +136,7 @@ def map_seeds10():
     return run_demo(list(range(10)), None, map_demo_config(), report=False)["mean"]
 
 
+@DEFAULT_RUNS
 def test_consistency_over_seeds_is_reported(seeds10):
     c = seeds10["consistency"]
     assert c["pose_nees"]["runs"] == 10 and c["pose_nees"]["times"] > 100
@@ -133,6 +145,7 @@ def test_consistency_over_seeds_is_reported(seeds10):
     assert runs["runs"] == 10 and runs["times"] > 2000
 
 
+@MAP_RUNS
 def test_filter_is_consistent_when_it_models_the_vo_error_as_the_map_carries_it(map_seeds10):
     """Issue 4: NEES and NIS on paper-outdoor over 10 seeds inside their 95 % chi-square bounds,
     the VO's errors as its map carries them (the slow error built up in the map, the along-track
@@ -154,6 +167,7 @@ def test_filter_is_consistent_when_it_models_the_vo_error_as_the_map_carries_it(
     assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo
 
 
+@MAP_RUNS
 def test_map_frame_demo_keeps_the_papers_accuracy(map_seeds10):
     for ax in ("x", "y", "roll", "pitch", "yaw"):
         assert map_seeds10["fused"][ax]["rmse"] <= FUSED_BOUND[ax], ax

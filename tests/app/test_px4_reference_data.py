@@ -44,9 +44,33 @@ def test_roll_and_pitch_within_half_a_degree(compared):
 @pytest.mark.parametrize("compared", [
     "ecl_log008",  # measured 1.12 deg: the magnetometer's yaw fused in flight (no VO), yaw-only
     pytest.param("pyulog_sample_log_small", marks=pytest.mark.xfail(
-        strict=True, reason="its magnetometer reads a 45 uT horizontal field where the WMM has 14 uT; PX4's own yaw "
-                            "moves 4 deg while the vehicle is still")),
+        strict=True, reason="PX4's reference yaw drifts 12 deg in 6.5 s while the vehicle is still (its EKF2's z gyro "
+                            "bias off by ~0.06 rad/s); its magnetometer reads a 45 uT horizontal field where the WMM "
+                            "has 14 uT (docs/design.md 9.1)")),
 ], indirect=True)
 def test_yaw_within_two_degrees_with_declination(compared):
     row, _ = compared
     assert row["yaw_deg"]["rmse"] <= 2.0
+
+
+def test_pyulog_sample_px4_yaw_moves_while_the_vehicle_is_still():
+    """The evidence behind the xfail above (docs/design.md 9.1): over the sample's IMU span the raw
+    gyro is still about z, PX4's bias-corrected rate is not, and its yaw moves; ours holds."""
+    import numpy as np
+    from pyulog import ULog
+
+    from uavpose.geometry import quat_to_rot, rots_to_rpy
+    from uavpose.io.ulog import read_ulog
+    from uavpose.pipeline import run_pipeline
+
+    log = DATA / "pyulog_sample_log_small.ulg"
+    u = ULog(str(log), ["sensor_combined", "vehicle_angular_velocity", "vehicle_attitude"])
+    data = {d.name: d.data for d in u.data_list}
+    assert abs(np.mean(data["sensor_combined"]["gyro_rad[2]"])) < 0.005  # still about z
+    assert np.mean(data["vehicle_angular_velocity"]["xyz[2]"]) < -0.04  # PX4: turning at > 2 deg/s
+    q = np.column_stack([data["vehicle_attitude"][f"q[{i}]"] for i in range(4)])
+    yaw = np.degrees(np.unwrap(np.arctan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2]**2 + q[:, 3]**2))))
+    assert yaw.max() - yaw.min() > 8.0
+    res = run_pipeline(read_ulog(log))
+    ours = np.degrees(np.unwrap(rots_to_rpy(np.array([quat_to_rot(x) for x in res.q_WB[::20]]))[:, 2]))
+    assert ours.max() - ours.min() < 1.0

@@ -25,6 +25,10 @@ DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 V101 = DATA / "euroc_V1_01"
 needs_data = pytest.mark.skipif(not V101.is_dir(), reason=f"real data folder {V101} absent")
 VO_FACTOR = 5.0  # the synthetic monocular stand-in: ORB-SLAM2 stereo (metric) divided by this
+# Issue 14's bounds for the no-config causal run (measured 0.0454 m and -1.05 %; the defaults were
+# chosen on V1_01 with SVO 2.0 / 3 and ICE-BA stereo / 7, never on this case)
+ATE_NO_CONFIG_M = 0.07
+SCALE_TOL = 0.02
 
 # EuRoC V1_01 settings, each with its reason:
 # - static thresholds: the motors run on the ground (accelerometer-norm std 0.2-0.3 m/s^2) and the
@@ -64,12 +68,14 @@ def euroc(tmp_path_factory):
 @needs_data
 @pytest.mark.slow
 def test_euroc_v101_ate_and_scale(euroc, tmp_path):
+    """No config, the default causal run (issue 14): lambda and T_WV are filter states from the
+    VO's first frame, no row replayed."""
     out = tmp_path / "run"
-    s = run_recording(euroc["aug"], out, vo=euroc["vo"], config_path=euroc["config"])
+    s = run_recording(euroc["aug"], out, vo=euroc["vo"])
     m = s["metrics"]
-    assert m["ate_se3_rmse_m"] <= 0.10, m["ate_se3_rmse_m"]  # measured 0.058 m
-    assert abs(s["scale"]["estimate"] / VO_FACTOR - 1.0) <= 0.03, s["scale"]  # measured 4.958
-    assert s["scale"]["accepted"] and s["replay"]["replayed"]
+    assert m["ate_se3_rmse_m"] <= ATE_NO_CONFIG_M, m["ate_se3_rmse_m"]
+    assert abs(s["scale"]["estimate"] / VO_FACTOR - 1.0) <= SCALE_TOL, s["scale"]
+    assert s["scale"]["accepted"] and not s["replay"]["replayed"] and "ate_se3_rmse_m_offline_replay" not in m
     w = s["alignment"]
     assert not w["window_given"] and w["window_since_first_imu_s"][1] <= 5.2  # still until ~5.2 s (truth)
     assert w["window_since_first_imu_s"][1] - w["window_since_first_imu_s"][0] >= 2.0
@@ -83,6 +89,7 @@ def test_euroc_v101_ate_and_scale(euroc, tmp_path):
               "scale_pairs.csv", "groundtruth.tum", "metrics.json", "report.html"):
         assert (out / f).is_file(), f
     cols = read_csv_columns(out / "states.csv", STATE_COLUMNS + ("flag_imu_gap", "flag_fusing", "flag_replayed"))
+    assert not cols["flag_replayed"].any()
     traj = read_trajectory(out / "trajectory.tum")
     assert traj.t0_ns == 1403715273262142976 + int(round(w["window_s"][1] * 1e9))  # absolute stamps
     np.testing.assert_allclose(cols["t"], traj.t_s + traj.t0_ns * 1e-9, atol=1e-6)  # absolute seconds in both

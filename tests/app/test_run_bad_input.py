@@ -150,10 +150,11 @@ def test_a_vo_never_fused_ends_with_a_warning_that_says_why(flight, tmp_path, ca
     rec = _with_range(flight, tmp_path, edit)
     assert main(["run", str(rec), "--out", str(tmp_path / "out")]) == 0
     err = capsys.readouterr().err
-    assert "uavpose: warning: VO: none of its" in err and "the scale was never accepted" in err, what
+    # vision.scale_mode "state": the VO's attitude is fused, its position never (no scale)
+    assert "uavpose: warning: VO: only its attitude was fused" in err and "prior was never known" in err, what
     assert "uavpose: warning: range: none of its" in err
     s = json.loads((tmp_path / "out/summary.json").read_text())
-    assert any(w.startswith("VO: none") for w in s["warnings"])
+    assert any(w.startswith("VO: only its attitude") for w in s["warnings"])
 
 
 def _vo_one_row(text: str) -> str:
@@ -180,7 +181,7 @@ def test_range_limits_no_reading_passes_are_refused_naming_the_sensor_yaml(fligh
 
 @pytest.mark.slow
 @pytest.mark.parametrize("rel, edit, says", [
-    ("vo0/data.csv", _vo_one_row, ["VO: none of its 1 poses was fused: it has a single pose"]),
+    ("vo0/data.csv", _vo_one_row, ["VO: its 1 pose(s) gave no position: it has a single pose"]),
     ("vo0/data.csv", _vo_later_by_100_s, ["VO: none of its 601 poses was fused: its stamps [106.00, 130.00] s lie "
                                           "outside the IMU's [0.00, 30.00] s"]),
     ("imu0/data.csv", _acc_clipped, ["imu: the accelerometer's z axis is held at 10.5 m/s^2"]),

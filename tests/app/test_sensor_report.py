@@ -73,3 +73,23 @@ def test_run_prints_the_report_before_the_filter_and_keeps_it(ds, tmp_path, caps
     s = json.loads((tmp_path / "out/summary.json").read_text())
     assert [r["stream"] for r in s["sensors"]] == ["imu", "mag", "vo", "truth"]
     assert np.isclose(s["sensors"][0]["rate_hz"], 200.0)
+
+
+def test_the_stillness_line_says_on_or_off_and_why(ds):
+    from uavpose.app.sensor_report import stillness_line
+    from uavpose.config import StillConfig
+
+    assert "off (still.mode auto: the position is aided" in stillness_line(ds, Config())
+    unaided = dataclasses.replace(ds, vo=None, range=None)
+    assert "zero velocity and zero rate wherever the IMU is still (still.mode auto" in stillness_line(unaided, Config())
+    assert "(still.mode is on)" in stillness_line(ds, Config(still=StillConfig(mode="on")))
+    text = format_sensor_report(sensor_report(ds, Config(), {"input": "rec"}), stillness_line(ds, Config()))
+    assert text.splitlines()[-1].startswith("  zupt   stillness updates: off")
+
+
+def test_a_skipped_topic_is_listed_with_its_reason_and_none_when_none_was(ds):
+    assert not any(r["span_s"] is None for r in sensor_report(ds, Config(), {"input": "rec"}))
+    bad = dataclasses.replace(ds, meta={**ds.meta, "topics_skipped": {"/odom": "vo: 150 of 150 rows unusable"}})
+    rows = sensor_report(bad, Config(), {"input": "rec"})
+    assert rows[-1]["source"] == "/odom" and not rows[-1]["fused"]
+    assert format_sensor_report(rows).splitlines()[-1] == "  vo     topic /odom: skipped by the reader: 150 of 150 rows unusable"

@@ -90,7 +90,7 @@ def _write_states(run_dir: Path, est: Trajectory) -> None:
 
 
 def _write_innovations_and_scale(run_dir: Path, est: Trajectory, rng: np.random.Generator) -> None:
-    """innovations.csv (chi-square NIS draws), scale.csv and scale_pairs.csv (seeded by ``rng``)."""
+    """innovations.csv (chi-square NIS draws), scale.csv, time_offset.csv and scale_pairs.csv (seeded by ``rng``)."""
     t_vo = est.t_s[::2]
     nis_vo = rng.chisquare(6, len(t_vo))
     t_r = est.t_s[::3]
@@ -105,6 +105,10 @@ def _write_innovations_and_scale(run_dir: Path, est: Trajectory, rng: np.random.
     lam = 18.265 + 2.0 * np.exp(-(t_s - 1.0))
     (run_dir / "scale.csv").write_text(
         "t,estimate,sigma,n_pairs\n" + "".join(f"{t},{l:.6f},{0.5 / (k + 1):.6f},{k + 2}\n" for k, (t, l) in enumerate(zip(t_s, lam)))
+    )
+    t_d = 0.03 + 0.02 * np.exp(-(t_s - 1.0))  # t_d [s] converging, its sigma shrinking
+    (run_dir / "time_offset.csv").write_text(
+        "t,estimate,sigma\n" + "".join(f"{t},{d:.6f},{0.05 / (k + 1):.6f}\n" for k, (t, d) in enumerate(zip(t_s, t_d)))
     )
     z = rng.uniform(0.005, 0.05, 12)
     h = 18.265 * z + rng.normal(0, 0.01, 12)

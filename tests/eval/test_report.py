@@ -54,7 +54,8 @@ class TestFullRun:
 
     def test_every_section_present_and_available(self, report):
         _, _, html = report
-        for sid in ("trajectory", "states", "errors", "scale", "innovations", "streams", "table2", "health", "config"):
+        for sid in ("trajectory", "states", "errors", "scale", "time_offset", "innovations", "streams", "table2", "health",
+                    "config"):
             assert f'<section id="{sid}">' in html
         assert "Not available" not in html
         assert "0.941" in html and "likely radians" in html  # the paper's numbers beside ours
@@ -85,6 +86,8 @@ FIGURE_AXES = [
           ("error estimate − truth (deg), no alignment", ("roll", "pitch", "yaw"), "deg", ["estimate", "±3σ"]))],
     [("scale convergence", "t [s]", "scale [m / VO unit]", ["λ̂", "±σ_λ"]),
      ("height-change pairs", "Δz VO [VO units]", "Δh range [m]", ["used", "rejected", "λ̂ = 18.61"]), ("", "", "pairs", [])],
+    [("t_d: a VO pose stamped t shows the body at t + t_d", "", "t_d [ms]", ["estimate", "±3σ"]),
+     ("", "t [s]", "σ(t_d) [ms]", [])],
     [("", "", "NIS range", ["accepted", "gated", "gate (dof 1)", "E[NIS] = 1"]),
      ("", "t [s]", "NIS visual_pose", ["accepted", "gated", "gate (dof 6)", "E[NIS] = 6"])],
     [("updates over time (green used, red gated)", "t [s]", "", []), ("per-stream totals", "", "", ["used", "gated", "late"])],
@@ -96,7 +99,15 @@ def axes_texts(fig) -> list[tuple]:
     return [(ax.get_title(), ax.get_xlabel(), ax.get_ylabel(), legend(ax)) for ax in fig.axes]
 
 
-def test_the_eleven_figures_titles_labels_and_legends(tmp_path, monkeypatch):
+def test_the_time_offset_section_gives_the_last_estimate_and_sigma(report):
+    run, _, html = report
+    rows = (run / "time_offset.csv").read_text().split()[-1].split(",")
+    section = html.split('<section id="time_offset">')[1].split("</section>")[0]
+    assert f"final t_d = {1e3 * float(rows[1]):.2f} ± {1e3 * float(rows[2]):.2f} ms" in section
+    assert "data:image/png;base64," in section
+
+
+def test_the_twelve_figures_titles_labels_and_legends(tmp_path, monkeypatch):
     drawn = []
     to_png = plots.png_base64
     monkeypatch.setattr(plots, "png_base64", lambda fig, *a, **kw: drawn.append(axes_texts(fig)) or to_png(fig, *a, **kw))
@@ -122,7 +133,7 @@ def test_every_embedded_png_decodes_to_a_non_blank_image(report):
 def test_missing_optional_files_say_not_available(tmp_path):
     run = write_run_dir(tmp_path / "bare", full=False)
     html = write_report(run).read_text()
-    for sid in ("errors", "scale", "innovations", "streams", "table2", "health", "config"):
+    for sid in ("errors", "scale", "time_offset", "innovations", "streams", "table2", "health", "config"):
         section = html.split(f'<section id="{sid}">')[1].split("</section>")[0]
         assert "Not available" in section, sid
     assert 'data:image/png;base64,' in html.split('<section id="trajectory">')[1].split("</section>")[0]

@@ -91,7 +91,7 @@ def test_every_figure_is_non_empty(report_html, tmp_path):
     page = tmp_path / "probed.html"
     page.write_text(report_html.read_text().replace("</body>", PIXEL_PROBE))
     marks = page_marks(tmp_path, page)
-    assert marks["images-total"] == 11
+    assert marks["images-total"] == 12  # with the camera-IMU time offset's (docs/design.md 3.9)
     assert marks["images-sized"] == marks["images-total"]
     assert marks["images-nonblank"] == marks["images-total"]
 
@@ -102,7 +102,7 @@ def test_the_pixel_probe_sees_a_blank_image(report_html, tmp_path):
     page = tmp_path / "blank.html"
     page.write_text(html.replace("</body>", PIXEL_PROBE))
     marks = page_marks(tmp_path, page)
-    assert marks["images-sized"] == marks["images-total"] == 11
+    assert marks["images-sized"] == marks["images-total"] == 12
     assert marks["images-nonblank"] == marks["images-total"] - 1
 
 

@@ -74,10 +74,23 @@ def test_bag_failing_part_way_with_nothing_to_scan_is_an_error(tmp_path):
         read_bag(path)
 
 
-@pytest.mark.parametrize("kind, seed, topic", [("flip", 1190, "/imu0"), ("flips", 28337, "/vo0/pose")])
-def test_bag_topic_with_no_decodable_message_is_an_error_naming_it(tmp_path, kind, seed, topic):
+def test_bag_imu_topic_with_no_decodable_message_is_an_error_naming_it(tmp_path):
     """Was: 'ValueError: cannot reshape array of size 0' when no message of a topic decoded."""
     path = write_bag(make_dataset(seed=3, n_imu=80), tmp_path / "bag1.bag", version=1)
-    path.write_bytes(mutate(path.read_bytes(), kind, seed))
-    with pytest.raises(InputError, match=rf"bag1\.bag topic {topic}: (\d+) of \1 rows unusable"):
+    path.write_bytes(mutate(path.read_bytes(), "flip", 1190))
+    with pytest.raises(InputError, match=r"bag1\.bag topic /imu0: (\d+) of \1 rows unusable"):
         read_bag(path)
+
+
+def test_bag_other_topic_with_no_decodable_message_is_skipped_naming_it(tmp_path, caplog):
+    """The same for the VO topic (fuzz case ('flips', 28337)): since issue 16 the topic is skipped
+    with one warning naming it and the read goes on (docs/design.md 9)."""
+    import logging
+
+    path = write_bag(make_dataset(seed=3, n_imu=80), tmp_path / "bag1.bag", version=1)
+    path.write_bytes(mutate(path.read_bytes(), "flips", 28337))
+    with caplog.at_level(logging.WARNING):
+        ds = read_bag(path)
+    said = [r.getMessage() for r in caplog.records if "skipped, the run goes on" in r.getMessage()]
+    assert len(said) == 1 and "topic /vo0/pose (vo) skipped" in said[0] and "rows unusable" in said[0]
+    assert ds.vo is None and "/vo0/pose" in ds.meta["topics_skipped"] and len(ds.imu)

@@ -87,9 +87,10 @@ class TestMapping:
         s, calib = ulog_streams([_sc(), _dist(0, 0), _dist(25, 1)])
         assert len(s.range["t_ns"]) == 5 and "T_BR" in calib
 
-    def test_no_downward_instance_is_error(self):
-        with pytest.raises(InputError, match=r"2 distance_sensor instances \(0, 1\) and 0 facing down"):
-            ulog_streams([_sc(), _dist(0, 0), _dist(2, 1)], "x.ulg")
+    def test_no_downward_instance_skips_the_range(self):
+        s, calib = ulog_streams([_sc(), _dist(0, 0), _dist(2, 1)], "x.ulg")  # the run goes on without it
+        assert s.range is None and "T_BR" not in calib
+        assert "2 distance_sensor instances (0, 1) and 0 facing down" in calib["_skipped"]["distance_sensor"]
 
     def test_legacy_sensor_mag_and_xyz_odometry(self):
         mag = _item("sensor_mag", {"timestamp": T0_US + 20000 * np.arange(5), "x": np.full(5, 0.3),

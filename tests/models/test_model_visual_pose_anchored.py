@@ -52,3 +52,34 @@ def test_compiled_anchored_pose_equals_the_model(slow_in_map: bool, track_state:
         for a, b in zip(anchored_visual_pose_model(*args), anchored_visual_pose_model_compiled(*args)):
             assert a.shape == b.shape
             np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * max(1.0, np.abs(a).max()))
+
+
+@pytest.mark.parametrize("with_scale", [False, True])
+def test_without_the_vo_error_blocks_compiled_equals_the_model_and_attitude_needs_no_scale(with_scale: bool) -> None:
+    """The white model's states (theta_WV, p_WC0, lambda once its prior is known; vision.scale_mode
+    "state"): absent blocks count as zero, and without lambda the attitude rows are those with
+    any lambda, with no lambda column (the VO's rotation does not depend on the scale)."""
+    rng = np.random.default_rng(3 + with_scale)
+    opts = AnchoredPoseOptions(False, False, (0.05,) * 3, (0.02,) * 3, 0.0, 1.5)
+    values, slices, n = _layout(rng, 2, False)
+    keep = ("theta_WV", "p_WC0") + (("lambda",) if with_scale else ())
+    start, sl, aug_x = 15, {}, {}
+    for k in keep:
+        sl[k] = slice(start, start + len(np.atleast_1d(values[k]).ravel()) if k != "theta_WV" else start + 3)
+        start = sl[k].stop
+        aug_x[k] = values[k]
+    x = NominalState(rng.normal(size=3), quat_normalize(rng.normal(size=4)), rng.normal(size=3), np.zeros(3), np.zeros(3))
+    T_BC = np.eye(4)
+    T_BC[:3, :3], T_BC[:3, 3] = so3_exp(rng.normal(size=3)), 0.1 * rng.normal(size=3)
+    args = (x, aug_x, sl.__getitem__, start, rng.normal(size=3), so3_exp(rng.normal(size=3)), rng.normal(size=3), T_BC,
+            opts, None)
+    r, H, R = anchored_visual_pose_model(*args)
+    for a, b in zip((r, H, R), anchored_visual_pose_model_compiled(*args)):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * max(1.0, np.abs(a).max()))
+    assert H.shape == (6, start) and np.allclose(R, np.diag([0.05**2] * 3 + [0.02**2] * 3))
+    if with_scale:
+        assert np.abs(H[3:6, sl["lambda"]]).max() == 0.0 and np.abs(H[0:3, sl["lambda"]]).max() > 0.0
+        no_scale = {k: v for k, v in aug_x.items() if k != "lambda"}
+        r0, H0, _ = anchored_visual_pose_model(x, no_scale, sl.__getitem__, start, *args[4:])
+        np.testing.assert_allclose(r0[3:6], r[3:6], atol=1e-12)
+        np.testing.assert_allclose(H0[3:6], H[3:6], atol=1e-12)

@@ -250,3 +250,18 @@ class TestSmoothAlongTrack:
 
     def test_default_stays_white(self):
         assert VoSimConfig().pos_track_length_m == 0.0
+
+
+def test_time_offset_shifts_the_stamps_only(paper0_clean):
+    """sim.vo.time_offset_s (docs/design.md 3.9): the pose of the image taken at t is stamped
+    t - t_d, the same pose, arriving at the same time; VO alone still compares it with the truth
+    at its image's time."""
+    clean = noise_free(default_config("paper-outdoor"))
+    d = simulate("paper-outdoor", 0, dataclasses.replace(clean, vo=dataclasses.replace(clean.vo, time_offset_s=0.04)))
+    np.testing.assert_allclose(d.vo.t_s, paper0_clean.vo.t_s - 0.04, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(d.vo.p_VC, paper0_clean.vo.p_VC)
+    np.testing.assert_array_equal(d.vo.q_VC, paper0_clean.vo.q_VC)
+    np.testing.assert_array_equal(d.vo.t_arrival_s, paper0_clean.vo.t_arrival_s)
+    assert d.meta["vo_time_offset_s"] == 0.04 and paper0_clean.meta["vo_time_offset_s"] == 0.0
+    assert max(vo_alone_rmse(d).values()) < 1e-9
+    assert default_config("paper-outdoor").vo.time_offset_s == 0.0

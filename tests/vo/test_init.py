@@ -4,25 +4,16 @@ import numpy as np
 import pytest
 
 from uavpose.geometry import make_pose, rotation_angle_deg, rpy_to_rot
-from uavpose.sim.render import default_camera, make_world, render_frame
+from uavpose.sim.render import default_camera
 from uavpose.vo.camera import Camera
 from uavpose.vo.config import VoConfig
-from uavpose.vo.features import OrbExtractor
 from uavpose.vo.init import two_view
 
-from .vo_helpers import camera_path
+from .vo_helpers import rendered_pair
 
 CAM = default_camera()
 CFG = VoConfig()
-EXTRACT = OrbExtractor(Camera.from_model(CAM), CFG)
 
-
-def _pair(seed: int, motion_C0: np.ndarray):
-    world = make_world(seed, n_boxes=25, box_area_m=14, box_height_m=(0.3, 1.5))
-    rng = np.random.default_rng(seed)
-    T0 = camera_path(1)[0]
-    T1 = T0 @ motion_C0
-    return EXTRACT.extract(render_frame(T0, CAM, world, rng)), EXTRACT.extract(render_frame(T1, CAM, world, rng)), T0, T1
 
 
 @pytest.mark.slow
@@ -34,7 +25,7 @@ def test_recovers_relative_pose():
     for seed in (5, 7, 9):
         for baseline_m in (0.3, 0.6):
             motion = make_pose(rpy_to_rot(motion_rpy), np.array([baseline_m, 0.05, 0.1]))
-            f0, f1, T0, T1 = _pair(seed, motion)
+            f0, f1, T0, T1 = rendered_pair(seed, motion)
             res, _ = two_view(f0, f1, Camera.from_model(CAM).K, CFG)
             if res is None:
                 continue
@@ -49,13 +40,13 @@ def test_recovers_relative_pose():
 
 
 def test_still_views_do_not_initialize():
-    f0, f1, _, _ = _pair(5, np.eye(4))
+    f0, f1, _, _ = rendered_pair(5, np.eye(4))
     res, n_matches = two_view(f0, f1, Camera.from_model(CAM).K, CFG)
     assert res is None and n_matches >= CFG.init_min_matches
 
 
 def test_pure_rotation_does_not_initialize():
     motion = make_pose(rpy_to_rot(np.radians([0.0, 4.0, 0.0])), np.zeros(3))
-    f0, f1, _, _ = _pair(7, motion)
+    f0, f1, _, _ = rendered_pair(7, motion)
     res, _ = two_view(f0, f1, Camera.from_model(CAM).K, CFG)
     assert res is None

@@ -93,3 +93,30 @@ def test_map_bounds_hold():
     assert sum(r.state == TrackingState.OK for r in results) >= 45
     assert len(vo.map.keyframes) <= 5 and vo.map.n_points <= 600
     assert sum(r.is_keyframe for r in results) > 5  # the bound was exercised
+
+
+@pytest.mark.slow
+def test_bad_input_warns_and_starts_a_new_segment(caplog):
+    """A frame of another size and a gap of seconds: a warning naming the frame, no pose for the
+    odd frame, and the next map is a new segment (never a crash, never a pose across the gap)."""
+    poses = camera_path(50)
+    world = _world(4)
+    rng = np.random.default_rng(2)
+    vo = VisualOdometry(CAM)
+    out = []
+    with caplog.at_level("WARNING", logger="uavpose.vo.tracking"):
+        for i, T in enumerate(poses):
+            t = 0.05 * i + (5.0 if i >= 35 else 0.0)  # 5 s without frames before frame 35
+            img = render_frame(T, CAM, world, rng)
+            if i == 20:
+                img = img[:200, :300].copy()
+            out.append(vo.process(t, img))
+    assert out[20].state != TrackingState.OK and out[20].T_VC is None
+    assert any("VO frame 20 " in m and "300x200 px" in m for m in caplog.messages)
+    assert any("VO frame 35 " in m and "since the previous frame" in m for m in caplog.messages)
+    segs = [r.segment for r in out if r.state == TrackingState.OK]
+    before = {r.segment for r in out[:20] if r.state == TrackingState.OK}
+    middle = {r.segment for r in out[21:35] if r.state == TrackingState.OK}
+    after = {r.segment for r in out[35:] if r.state == TrackingState.OK}
+    assert before == {0} and middle and min(middle) > 0 and after and min(after) > max(middle)
+    assert segs == sorted(segs)

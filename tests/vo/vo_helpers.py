@@ -38,3 +38,20 @@ def camera_path(n: int, step_m: float = 0.04, yaw_rate_deg: float = 0.3, height_
         p = np.array([-6.0 + step_m * k, 0.3 * np.sin(0.05 * k), height_m + 0.2 * np.sin(0.07 * k)])
         out.append(make_pose(R @ R_W_C0, p))
     return out
+
+
+def rendered_pair(seed: int, motion_C0: np.ndarray):
+    """Two rendered frames' features, the second camera moved by ``motion_C0`` (in the first
+    camera's frame) from the first pose of :func:`camera_path`, and both poses."""
+    from uavpose.sim.render import default_camera, make_world, render_frame
+    from uavpose.vo.camera import Camera
+    from uavpose.vo.config import VoConfig
+    from uavpose.vo.features import OrbExtractor
+
+    cam = default_camera()
+    extract = OrbExtractor(Camera.from_model(cam), VoConfig())
+    world = make_world(seed, n_boxes=25, box_area_m=14, box_height_m=(0.3, 1.5))
+    rng = np.random.default_rng(seed)
+    T0 = camera_path(1)[0]
+    T1 = T0 @ motion_C0
+    return extract.extract(render_frame(T0, cam, world, rng)), extract.extract(render_frame(T1, cam, world, rng)), T0, T1

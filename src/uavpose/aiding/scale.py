@@ -97,6 +97,19 @@ class ScaleEstimator:
         lam, sig = self.estimate()
         return bool(lam > 0 and sig / lam <= self.cfg.max_rel_sigma)
 
+    def prior(self) -> tuple[float, float] | None:
+        """lambda's prior as a filter state (vision.scale_mode "state"): ``(lambda_hat, sigma)``
+        once ``prior_min_pairs`` pairs are used and ``sigma_lambda / lambda_hat <=
+        prior_max_rel_sigma``, the sigma inflated by ``prior_sigma_factor`` and at least
+        ``prior_min_rel_sigma lambda_hat``; None before (docs/design.md 6)."""
+        c = self.cfg
+        if self.n_used < c.prior_min_pairs:
+            return None
+        lam, sig = self.estimate()
+        if not (lam > 0 and np.isfinite(sig) and sig / lam <= c.prior_max_rel_sigma):
+            return None
+        return lam, max(c.prior_sigma_factor * sig, c.prior_min_rel_sigma * lam)
+
     def settled(self, t_s: float) -> bool:
         """Not :meth:`accepted`, but ``n >= min_pairs``, lambda positive and no pair used for
         ``accept_after_s`` before ``t_s`` (the climb is over): accept it as it is (ScaleConfig)."""

@@ -32,6 +32,13 @@ class ScalePairs:
         self.cfg = cfg
         self.frames: list[ScaleFrame] = []
         self.last_range: tuple[float, float | None] | None = None
+        self.max_queued = int(4 * cfg.pair_dt_s * 100)  # 4 pair intervals of a VO up to 100 Hz
+
+    def queue(self, frame: ScaleFrame) -> None:
+        """A frame waits for its height; without range readings the oldest goes (bounded queue)."""
+        self.frames.append(frame)
+        if len(self.frames) > self.max_queued:
+            del self.frames[0]
 
     def on_range(self, t_s: float, h_C: float | None, R_WV: Callable[[], np.ndarray], scale: ScaleEstimator,
                  on_pair: Callable[[ScalePair, float], None]) -> None:

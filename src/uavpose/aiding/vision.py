@@ -19,6 +19,7 @@ from ..models.visual_pose import visual_pose_model, visual_pose_model_compiled, 
 from .counts import StreamCounts, fuse_or_refuse
 from .scale import ScaleEstimator, ScalePair
 from .scale_pairs import ScaleFrame, ScalePairs
+from .time_offset import TimeOffset
 from .vo_errors import VoErrorStates
 from .vo_frame import R_WV_from_frame, VoAnchor
 
@@ -53,8 +54,14 @@ class VisionAiding:
         self.cfg = cfg
         self.calib = calib
         self.fixed_vo_frame = fixed_vo_frame  # (lambda, T_WV) known by calibration (the paper, docs/design.md 7)
-        self.scale = ScaleEstimator(cfg.scale)
+        # lambda and T_WV as filter states: from the segment's first frame (vision.scale_mode
+        # "state"), or, with the VO's error as states, T_WV cloned there and lambda added at the
+        # take-off's acceptance ("takeoff", the paper's phase; docs/design.md 6, 7)
+        self.states_from_first = cfg.vision.scale_mode == "state" and fixed_vo_frame is None
+        self.scale = self._scale_estimator()
         self.pairs = ScalePairs(cfg.scale)
+        self.takeoff = ScaleEstimator(cfg.scale)  # scale_mode "state": the paper's take-off WLS, for VO alone
+        self.takeoff_lambda: float | None = None  # its value once accepted (or settled)
         self.anchor: VoAnchor | None = None
         self.scale_value: float | None = None
         self.scale_sigma = float("nan")  # standard error of scale_value (NaN when fixed by calibration)
@@ -67,12 +74,18 @@ class VisionAiding:
         self.rejected_r_p: list[np.ndarray] = []  # their position residuals in W [m]
         self.resets: list[float] = []  # times T_WV was anchored again after a long rejection
         self.fusion_anchor: VoAnchor | None = None  # the first anchor, as fusion began (the replay's)
-        self.anchor_states = cfg.vision.vo_error_model == "markov" and fixed_vo_frame is None
-        self.errors = VoErrorStates(cfg.vision, calib.T_BC)
+        self.anchor_states = fixed_vo_frame is None and (cfg.vision.vo_error_model == "markov" or self.states_from_first)
+        self.errors = VoErrorStates(cfg.vision, calib.T_BC, error_states=cfg.vision.vo_error_model == "markov")
+        self.time_offset = TimeOffset(cfg.vision, calib.T_BC)  # t_d (docs/design.md 3.9)
         if fixed_vo_frame is not None:
             lam, T_WV = fixed_vo_frame
             self.scale_value = float(lam)
             self.anchor = VoAnchor(np.asarray(T_WV)[:3, :3], np.asarray(T_WV)[:3, 3], np.zeros(3), 0)
+
+    def _scale_estimator(self) -> ScaleEstimator:
+        """The WLS of the pairs; gated by ``scale.prior_min_dh_m`` when it gives lambda's prior only."""
+        c = self.cfg.scale
+        return ScaleEstimator(dataclasses.replace(c, min_dh_m=c.prior_min_dh_m) if self.states_from_first else c)
 
     # ------------------------------------------------------------ range heights for the scale
 
@@ -81,7 +94,12 @@ class VisionAiding:
         self.pairs.on_range(t_s, h_C, lambda: self.R_WV_estimate(kf), self.scale, self._on_pair)
 
     def _on_pair(self, pair: ScalePair, t_now: float) -> None:
-        """Later vertical motion re-estimates lambda; T_WV moves with it (docs/design.md 6, 7)."""
+        """Later vertical motion re-estimates lambda; T_WV moves with it (docs/design.md 6, 7). With
+        lambda a state, the pair also goes to the paper's take-off WLS, which scales VO alone."""
+        if self.states_from_first and self.takeoff_lambda is None:
+            self.takeoff.add(pair.t0_s, pair.t1_s, pair.z, pair.h)
+            if self.takeoff.accepted() or self.takeoff.settled(t_now):
+                self.takeoff_lambda = self.takeoff.estimate()[0]
         if (self.cfg.scale.reestimate_in_flight and not self.anchor_states and pair.used
                 and self.anchor is not None and self.scale.accepted()):
             self._apply_scale(t_now)
@@ -100,12 +118,16 @@ class VisionAiding:
             self.first = FirstFrame(t_s, R_WB, kf.x.p_WB.copy(), p_VC, R_VC)
             if self.anchor_states:
                 self.errors.clone_anchor(kf, R_WB, R_VC)
-        if not self._frame_known(kf, t_s, p_VC, R_VC, R_WB, segment):
+        if self.states_from_first:
+            position = self._scale_state(kf, t_s, p_VC, R_VC, R_WB, segment)
+        elif not self._frame_known(kf, t_s, p_VC, R_VC, R_WB, segment):
             counts.unused += 1
             return
-        if self.fusing_since_s is None:
+        else:
+            position = True
+        if self.fusing_since_s is None and position:
             self.fusing_since_s = t_s
-        rec = self._update(kf, t_s, p_VC, R_VC, counts)
+        rec = self._update(kf, t_s, p_VC, R_VC, counts, position)
         if rec is None:
             return
         if rec.accepted:
@@ -113,6 +135,8 @@ class VisionAiding:
             self.rejected_since_s, self.rejected_r_p = None, []
             return
         counts.gated += 1
+        if not position:  # an attitude alone says nothing of a jump of V's origin
+            return
         if self.rejected_since_s is None:
             self.rejected_since_s = t_s
         self.rejected_r_p.append(np.asarray(rec.r[:3], float))
@@ -157,28 +181,63 @@ class VisionAiding:
                      segment: int) -> bool:
         """Queue the frame for the scale pairs; False while the scale (and so T_WV) is unknown."""
         if self.anchor is None:
-            self.pairs.frames.append(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))
+            self.pairs.frames.append(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))  # unbounded: the take-off
             if not self.scale.accepted():
                 if not self.scale.settled(t_s):
                     return False
                 self.scale_accepted_wide = True
             self._apply_scale(t_s)
-            self.anchor = self.anchor_at_first(segment)
-            if self.fusion_anchor is None:
-                self.fusion_anchor = self.anchor
+            self._set_anchor(segment)
             self.pairs.frames.clear()
             if self.anchor_states:
                 self.errors.add_scale(kf, self.scale_value, self.scale_sigma)
         elif self.calib.T_BR is not None and self.fixed_vo_frame is None:
-            self.pairs.frames.append(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))
-            if len(self.pairs.frames) > 4 * self.cfg.scale.pair_dt_s * 100:  # no range readings: bounded
-                del self.pairs.frames[0]
+            self.pairs.queue(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))
         return True
 
-    def _update(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, counts: StreamCounts):
+    def _set_anchor(self, segment: int) -> None:
+        """T_WV anchored at the segment's first frame; the first of the run kept for the replay."""
+        self.anchor = self.anchor_at_first(segment)
+        if self.fusion_anchor is None:
+            self.fusion_anchor = self.anchor
+
+    def _scale_state(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, R_WB: np.ndarray,
+                     segment: int) -> bool:
+        """vision.scale_mode "state": queue the frame for the scale pairs; add lambda once its
+        prior is known (:meth:`uavpose.aiding.scale.ScaleEstimator.prior`). True when lambda is a
+        state (the whole pose is fused), False while only the VO's attitude is."""
+        self.pairs.queue(self._scale_frame(kf, t_s, p_VC, R_VC, R_WB))
+        if "lambda" in kf.aug_x:
+            return True
+        prior = self.scale.prior()
+        if prior is None:
+            return False
+        self.scale_value, self.scale_sigma = prior
+        self.scale_log.append((t_s, self.scale_value, self.scale_sigma))
+        self.errors.add_scale(kf, self.scale_value, self.scale_sigma)
+        self._set_anchor(segment)
+        return True
+
+    def _update(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, counts: StreamCounts,
+                position: bool = True):
+        rec = self._fuse_pose(kf, t_s, p_VC, R_VC, counts, position)
+        self.time_offset.record(kf, t_s, rec)
+        return rec
+
+    def _fuse_pose(self, kf: Eskf, t_s: float, p_VC: np.ndarray, R_VC: np.ndarray, counts: StreamCounts,
+                   position: bool = True):
+        """The visual pose update, the one place its ``(r, H, R)`` is formed and fused, its prediction
+        advanced by t_d (:mod:`uavpose.aiding.time_offset`); without ``position`` (lambda not yet a
+        state) its attitude rows only, which need no scale."""
+        self.time_offset.add(kf)
+        shift = self.time_offset.shifted
         if self.anchor_states:
-            rec = fuse_or_refuse(kf, self.errors.measurement(kf, p_VC, R_VC, self.first.p_VC), "visual_pose", counts)
-            if rec is not None and rec.accepted:
+            r, H, R = shift(kf, self.errors.measurement(kf, p_VC, R_VC, self.first.p_VC))
+            kind = "visual_pose"
+            if not position:
+                r, H, R, kind = r[3:6], H[3:6], R[3:6, 3:6], "visual_attitude"
+            rec = fuse_or_refuse(kf, (r, H, R), kind, counts)
+            if rec is not None and rec.accepted and "lambda" in kf.aug_x:
                 lam = kf.aug_slice("lambda").start
                 self.scale_value = float(kf.aug_x["lambda"][0])
                 self.scale_sigma = float(np.sqrt(kf.P[lam, lam]))
@@ -187,7 +246,7 @@ class VisionAiding:
         v = self.cfg.vision
         p_WC, R_WC = vo_to_world(p_VC, R_VC, self.scale_value, self.anchor.T_WV(self.scale_value))
         model = visual_pose_model if kf.reference_update else visual_pose_model_compiled
-        return fuse_or_refuse(kf, model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad),
+        return fuse_or_refuse(kf, shift(kf, model(kf.x, p_WC, R_WC, self.calib.T_BC, v.sigma_p_m, v.sigma_theta_rad)),
                               "visual_pose", counts)
 
     def _apply_scale(self, t_s: float) -> None:
@@ -224,11 +283,19 @@ class VisionAiding:
         return R_WV_from_frame(self.first.R_WB, self.calib.T_BC[:3, :3], self.first.R_VC)
 
     def vo_alone_frame(self) -> tuple[float, np.ndarray] | None:
-        """``(lambda, T_WV)`` for VO alone: the take-off's values as first applied when the
-        filter refines them (anchor states), else the ones in use."""
+        """``(lambda, T_WV)`` for VO alone, a scale that owes nothing to the filter: with lambda a
+        state from the first frame (``scale_mode`` state), the paper's take-off WLS once it would
+        have been accepted (lambda's early prior is only 3 pairs), else the WLS of the pairs so far;
+        in the take-off mode, the take-off's value as first applied when the filter refines it
+        (anchor states), else the one in use."""
         if self.anchor is None or self.scale_value is None:
             return None
-        lam = self.scale_log[0][1] if self.anchor_states and self.scale_log else self.scale_value
+        lam = self.scale_value
+        if self.states_from_first:
+            lam = self.takeoff_lambda if self.takeoff_lambda is not None else (
+                float(self.scale.estimate()[0]) if self.scale.n_used > 0 else self.scale_value)
+        elif self.anchor_states and self.scale_log:
+            lam = self.scale_log[0][1]
         return lam, self.anchor.T_WV(lam)
 
     def new_segment(self, kf: Eskf) -> None:
@@ -238,5 +305,6 @@ class VisionAiding:
         self.first = None
         if self.anchor_states:
             kf.drop_augmented()
-        self.scale = ScaleEstimator(self.cfg.scale)
+        self.scale = self._scale_estimator()
+        self.takeoff, self.takeoff_lambda = ScaleEstimator(self.cfg.scale), None
         self.pairs.frames.clear()

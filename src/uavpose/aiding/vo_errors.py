@@ -19,6 +19,16 @@ from ..models.visual_pose_anchored import (
 from .vo_frame import R_WV_from_frame
 
 
+# The variance a VO error block starts with at V's first frame: zero in effect (1 um, 1 urad),
+# positive so that the updates at that frame (the poses queued from the static window enter at
+# one time, before any propagation) leave a valid covariance.
+START_VAR = 1e-12
+
+
+def _start(k: int) -> np.ndarray:
+    return START_VAR * np.eye(k)
+
+
 def horizontal_travel(v_WB: np.ndarray) -> tuple[np.ndarray, float] | None:
     """The horizontal direction of travel u in W (3,) and the speed [m/s]; None while still."""
     v_h = np.array([v_WB[0], v_WB[1], 0.0])
@@ -30,13 +40,20 @@ class VoErrorStates:
     """Adds the VO's error states to the filter, keeps their noise frames, and forms the anchored
     visual pose measurement from them."""
 
-    def __init__(self, cfg: VisionConfig, T_BC: np.ndarray) -> None:
+    def __init__(self, cfg: VisionConfig, T_BC: np.ndarray, error_states: bool = True) -> None:
         self.cfg = cfg
         self.T_BC = T_BC
-        self.opts = AnchoredPoseOptions(
-            slow_in_map=cfg.vo_slow_frame == "map", track_state=cfg.vo_track_length_m > 0.0,
-            white_p_C_m=cfg.vo_white_p_C_m, white_theta_C_rad=cfg.vo_white_theta_C_rad,
-            track_white_m=cfg.vo_track_white_m, track_ref_speed_m_s=cfg.vo_track_ref_speed_m_s)
+        self.error_states = error_states  # False: the white model, T_WV and lambda its only states
+        if error_states:
+            self.opts = AnchoredPoseOptions(
+                slow_in_map=cfg.vo_slow_frame == "map", track_state=cfg.vo_track_length_m > 0.0,
+                white_p_C_m=cfg.vo_white_p_C_m, white_theta_C_rad=cfg.vo_white_theta_C_rad,
+                track_white_m=cfg.vo_track_white_m, track_ref_speed_m_s=cfg.vo_track_ref_speed_m_s)
+        else:  # docs/design.md 3.4's noise, isotropic (so the same in C as in W); no along-track term
+            self.opts = AnchoredPoseOptions(
+                slow_in_map=False, track_state=False, white_p_C_m=(cfg.sigma_p_m,) * 3,
+                white_theta_C_rad=(cfg.sigma_theta_rad,) * 3, track_white_m=0.0,
+                track_ref_speed_m_s=cfg.vo_track_ref_speed_m_s)
 
     def clone_anchor(self, kf: Eskf, R_WB: np.ndarray, R_VC: np.ndarray) -> None:
         """Put ``R_WV`` and the camera position at V's first frame into the filter as clones of
@@ -51,7 +68,11 @@ class VoErrorStates:
         J[:, Idx.p] = np.eye(3)
         J[:, Idx.theta] = -R_WB @ skew(p_BC)
         kf.add_block("p_WC0", "vec", kf.x.p_WB + R_WB @ p_BC, J, np.zeros((3, 3)), Constant())
-        self._add_error_states(kf)
+        if self.error_states:
+            self._add_error_states(kf)
+        elif self.cfg.vo_pos_drift_m_sqrt_s > 0.0:  # the white model: a VO's drift only, so lambda does not take it
+            kf.add_block("vo_drift_W", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), _start(3),
+                         RandomWalk(self.cfg.vo_pos_drift_m_sqrt_s**2))
 
     def _add_error_states(self, kf: Eskf) -> None:
         """The VO's error states, all zero at V's first frame, where they start (not at the
@@ -63,27 +84,28 @@ class VoErrorStates:
         ``[psi, l]``) and the position random walk in W."""
         v = self.cfg
         k = 3 * v.vo_slow_order
-        kf.add_block("vo_slow", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+        kf.add_block("vo_slow", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), _start(k),
                      GaussMarkov(np.asarray(v.vo_slow_sigma_C_m), v.vo_slow_length_m, order=v.vo_slow_order,
                                  per="distance"))
         if self.opts.slow_in_map:
             self._set_slow_error_frame(kf)
         if self.opts.track_state:
             k = 2 * v.vo_track_order  # horizontal: x and y of W
-            kf.add_block("vo_track", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), np.zeros((k, k)),
+            kf.add_block("vo_track", "vec", np.zeros(k), np.zeros((k, kf.P.shape[0])), _start(k),
                          GaussMarkov(np.full(2, v.vo_track_white_m), v.vo_track_length_m, order=v.vo_track_order,
                                      per="horizontal_distance"))
             self._set_track_error_frame(kf)
-        kf.add_block("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
+        kf.add_block("vo_drift_C", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), _start(3),
                      RandomWalk(np.asarray(v.vo_att_drift_C_rad_sqrt_s) ** 2))
-        kf.add_block("vo_scale_path", "vec", np.zeros(4), np.zeros((4, kf.P.shape[0])), np.zeros((4, 4)),
+        kf.add_block("vo_scale_path", "vec", np.zeros(4), np.zeros((4, kf.P.shape[0])), _start(4),
                      PathScaleDrift(v.scale_rw_sqrt_s**2))
-        kf.add_block("vo_drift_W", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), np.zeros((3, 3)),
+        kf.add_block("vo_drift_W", "vec", np.zeros(3), np.zeros((3, kf.P.shape[0])), _start(3),
                      RandomWalk(v.vo_pos_drift_m_sqrt_s**2))
 
     @staticmethod
     def add_scale(kf: Eskf, scale: float, sigma: float) -> None:
-        """Once the take-off's scale is accepted: lambda, with its WLS sigma, independent of the rest."""
+        """lambda, with its prior's sigma (the take-off's accepted WLS, or the first pairs' prior
+        with vision.scale_mode "state"), independent of the rest."""
         kf.add_block("lambda", "vec", [scale], np.zeros((1, kf.P.shape[0])), [[sigma**2]], Constant())
 
     def update_noise_frames(self, kf: Eskf) -> None:
@@ -147,6 +169,6 @@ class VoErrorStates:
                     p_VC0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(r, H, R) of the anchored visual pose (:mod:`uavpose.models.visual_pose_anchored`), by
         its compiled form (the readable one with the filter's ``reference_update``)."""
-        track = None if self.opts.track_state else self.along_track(kf)
+        track = None if self.opts.track_state or not self.error_states else self.along_track(kf)
         model = anchored_visual_pose_model if kf.reference_update else anchored_visual_pose_model_compiled
         return model(kf.x, kf.aug_x, kf.aug_slice, kf.P.shape[0], p_VC, R_VC, p_VC0, self.T_BC, self.opts, track)

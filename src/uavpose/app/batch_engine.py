@@ -22,6 +22,7 @@ from __future__ import annotations
 import collections
 import fcntl
 import json
+import logging
 import multiprocessing
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -30,7 +31,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError, InputError, UavposeError
 from ..io.atomic import atomic_write_text
 from ..io.output_folder import MARKER, check_output_path
 from .batch_results import write_results
@@ -38,7 +39,7 @@ from .batch_spec import BatchSpec, Task, load_spec
 from .batch_task import completed_row, run_task, worker_died_row
 
 ENGINES = ("auto", "ray", "process")
-
+log = logging.getLogger(__name__)
 
 
 def ray_available() -> bool:
@@ -82,15 +83,34 @@ def _one_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text[-1] if text else ''}".strip()
 
 
-def run_ray(tasks: list[Task], out: Path, spec: BatchSpec, address: str | None, workers: int | None,
-            on_row: Callable[[dict], None]) -> None:
-    """``tasks`` as Ray tasks; at most ``workers`` in flight (None: as many as the cluster takes)."""
+class RayStartError(UavposeError):
+    """Ray was asked for and could not start or reach its cluster."""
+
+
+def start_ray(address: str | None, workers: int | None) -> bool:
+    """Ray started here (True) or already running in this process (False); a cluster that does
+    not start or answer raises :class:`RayStartError` with Ray's last line."""
     import ray
 
-    started = not ray.is_initialized()
-    if started:
-        kw = {"num_cpus": workers or os.cpu_count()} if address is None else {}
+    if ray.is_initialized():
+        return False
+    kw = {"num_cpus": workers or os.cpu_count()} if address is None else {}
+    try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, **kw)
+    except Exception as e:  # noqa: BLE001 - Ray raises RuntimeError, ConnectionError, ValueError...
+        where = "a local Ray" if address is None else f"the Ray cluster at {address}"
+        raise RayStartError(f"{where} did not start: {_one_line(e)}") from e
+    return True
+
+
+def run_ray(tasks: list[Task], out: Path, spec: BatchSpec, address: str | None, workers: int | None,
+            on_row: Callable[[dict], None], started: bool = False) -> None:
+    """``tasks`` as Ray tasks; at most ``workers`` in flight (None: as many as the cluster takes).
+    ``started``: Ray was started for this batch (:func:`start_ray`) and is shut down after it."""
+    import ray
+
+    if not ray.is_initialized():
+        started = start_ray(address, workers)
     remote = ray.remote(num_cpus=1, max_retries=spec.retries, retry_exceptions=False)(run_task)
     queue, pending = collections.deque(tasks), {}
     try:
@@ -181,7 +201,7 @@ def run_batch(spec_path: str | Path, out_dir: str | Path, address: str | None = 
     (a progress bar). Everything in the spec is checked before any task starts."""
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers: expected >= 1, got {workers}")
-    engine = _engine(engine, address)
+    asked, engine = engine, _engine(engine, address)
     spec = load_spec(spec_path)
     out = Path(out_dir)
     prepare_batch_dir(out, spec)
@@ -198,9 +218,18 @@ def run_batch(spec_path: str | Path, out_dir: str | Path, address: str | None = 
             if on_row is not None:
                 on_row(row)
 
+        started = False
+        if engine == "ray" and todo:
+            try:
+                started = start_ray(address, workers)
+            except RayStartError as e:
+                if asked != "auto" or address is not None:
+                    raise
+                log.warning("%s; the batch runs on a local process pool instead", e)
+                engine = "process"
         try:
             if engine == "ray":
-                run_ray(todo, out, spec, address, workers, record)
+                run_ray(todo, out, spec, address, workers, record, started)
             else:
                 run_pool(todo, out, spec, workers, record)
         finally:  # also when interrupted: what finished stays and is tabled
@@ -208,4 +237,5 @@ def run_batch(spec_path: str | Path, out_dir: str | Path, address: str | None = 
     return summary | {"engine": engine, "ran": len(todo), "skipped": skipped}
 
 
-__all__ = ["ENGINES", "batch_lock", "prepare_batch_dir", "ray_available", "run_batch", "run_pool", "run_ray"]
+__all__ = ["ENGINES", "RayStartError", "batch_lock", "prepare_batch_dir", "ray_available", "run_batch", "run_pool",
+           "run_ray", "start_ray"]

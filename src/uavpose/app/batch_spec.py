@@ -265,9 +265,8 @@ def _recording_options(e: dict, folder: Path, where: str) -> dict:
         if isinstance(e["declination"], bool) or not isinstance(e["declination"], (int, float)):
             raise ConfigError(f"{where}.declination: expected degrees, got {e['declination']!r}")
         opts["declination"] = float(e["declination"])
-    if not isinstance(e.get("causal", False), bool):
-        raise ConfigError(f"{where}.causal: expected true or false, got {e['causal']!r}")
-    opts["causal"] = e.get("causal", False)
+    if not isinstance(e.get("causal", False), bool):  # kept for old specs: every run is causal now,
+        raise ConfigError(f"{where}.causal: expected true or false, got {e['causal']!r}")  # as run's --causal
     return opts
 
 

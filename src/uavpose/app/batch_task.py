@@ -85,7 +85,7 @@ def _recording(task: Task, out: Path, config_dir: Path) -> dict:
             atomic_write_text(config_path, task.config_yaml)
     s = run_recording(o["input"], out, vo=o.get("vo"), gt=o.get("gt"), range_path=o.get("range"),
                       config_path=config_path, align_window=tuple(o["align_window"]) if "align_window" in o else None,
-                      vo_format=o["vo_format"], calib_path=o.get("calib"), overwrite=True, replay=not o["causal"],
+                      vo_format=o["vo_format"], calib_path=o.get("calib"), overwrite=True, replay=False,
                       vo_frontend={"auto": None, "on": True, "off": False}[o["vo_frontend"]],
                       declination_deg=o.get("declination"))
     m = dict(s.get("metrics", {}).get("table2", {}))

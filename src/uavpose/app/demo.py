@@ -18,6 +18,7 @@ from ..io.trajectory import Trajectory
 from ..pipeline import RunResult, run_pipeline
 from .run_folder import RunFiles, write_json, write_run_folder
 from .scoring import for_json, mean_scores, simulation_scores
+from .summary import time_offset_summary
 from ..sim.config import TRACK_LENGTH_M, RangeSimConfig, SimConfig
 from ..sim.scenarios import default_config, simulate
 from ..sim.frontend_loop import FrontendConfig, frontend_dataset, frontend_metrics
@@ -80,7 +81,8 @@ ROW_LABELS = {"fused": "fused", "vo": "ORB-SLAM", "ins": "INS"}  # the scores' m
 def write_seed_folder(d: Path, ds: Dataset, res: RunResult, m: dict, cfg: "DemoConfig", report: bool = True) -> None:
     """The run folder of one seed (:func:`uavpose.app.run_folder.write_run_folder`), then report.html."""
     table2 = {ROW_LABELS[k]: m[k] for k in ROW_LABELS if k in m}
-    files = RunFiles(config=cfg, summary={"streams": m["streams"], "updates": m["updates"], "scale": m["scale"]},
+    files = RunFiles(config=cfg, summary={"streams": m["streams"], "updates": m["updates"], "scale": m["scale"],
+                                          "time_offset": time_offset_summary(res)},
                      metrics={**for_json(m), "table2": table2},
                      groundtruth=Trajectory(ds.truth.t_s, ds.truth.p_WB, ds.truth.q_WB, ds.t0_ns),
                      report="raise" if report else "skip", strict_json=False)

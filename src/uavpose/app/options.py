@@ -57,4 +57,41 @@ def check_output_file(flag: str, path: str, inputs: list[str]) -> Path:
     return p
 
 
-__all__ = ["MAX_SEEDS", "check_output_file", "finite_option", "seed_list"]
+TOPIC_ROLES = ("imu", "mag", "range", "vo", "truth", "images")
+
+
+def add_topic_arguments(parser) -> None:
+    """``--topic NAME=ROLE`` and ``--skip-topic NAME`` (repeatable) on a subcommand that reads a bag or ULog."""
+    parser.add_argument("--topic", action="append", default=[], metavar="NAME=ROLE",
+                        help=f"use topic NAME for ROLE ({', '.join(TOPIC_ROLES)}) in a ROS bag or ULog (repeatable)")
+    parser.add_argument("--skip-topic", action="append", default=[], metavar="NAME",
+                        help="leave topic NAME of a ROS bag or ULog out (repeatable)")
+
+
+def topic_choices(topic: list[str] | None, skip_topic: list[str] | None) -> dict:
+    """``{"topics": {role: name}, "skip_topics": (name, ...)}`` from the flags' values, refused in one
+    line naming the flag: not NAME=ROLE, an unknown role, a role or a name given twice, a name both
+    used and skipped."""
+    topics: dict[str, str] = {}
+    for spec in topic or []:
+        name, sep, role = spec.rpartition("=")
+        if not sep or not name or not role:
+            raise UavposeError(f"--topic {spec!r}: expected NAME=ROLE, e.g. /imu0=imu")
+        if role not in TOPIC_ROLES:
+            raise UavposeError(f"--topic {spec!r}: unknown role {role!r}; one of {', '.join(TOPIC_ROLES)}")
+        if role in topics:
+            raise UavposeError(f"--topic {spec!r}: role {role} already given topic {topics[role]!r}")
+        if name in topics.values():
+            raise UavposeError(f"--topic {spec!r}: topic {name!r} already has a role")
+        topics[role] = name
+    skip = tuple(dict.fromkeys(skip_topic or []))
+    both = sorted(set(skip) & set(topics.values()))
+    if both:
+        raise UavposeError(f"--skip-topic {both[0]}: also given a role with --topic")
+    if any(not s for s in skip):
+        raise UavposeError("--skip-topic: an empty topic name")
+    return {"topics": topics, "skip_topics": skip} if topics or skip else {}
+
+
+__all__ = ["MAX_SEEDS", "TOPIC_ROLES", "add_topic_arguments", "check_output_file", "finite_option", "seed_list",
+           "topic_choices"]

@@ -17,6 +17,10 @@ Conventions (documented here once):
   absolute seconds; they are put on the dataset's epoch).
 - **IMU noise.** The recording's own noise densities (``imu0/sensor.yaml``, Kalibr) replace the
   filter's default ``imu`` section unless the ``--config`` file has an ``imu`` section.
+- **VO noise.** Unless the ``--config`` file sets ``vision.sigma_p_m`` or ``sigma_theta_rad``, a
+  recording's VO is fused with :data:`RECORDING_VO_SIGMA_P_M` and :data:`RECORDING_VO_SIGMA_THETA_RAD`
+  (the filter's defaults are the paper's outdoor VO, a simulated one): conservative for a VO
+  that tracks a room or a building, its NIS below the chi-square mean (docs/design.md 13.16).
 - **Magnetometer heading.** Without a VO (and unless the config file says), the magnetometer's
   heading is fused in flight too (``vision.use_mag_heading``, the yaw-only model): it is then the
   only aid of the yaw.
@@ -52,13 +56,18 @@ from ..io.assemble import to_seconds
 from ..io.output_folder import output_folder
 from ..io.trajectory import Trajectory
 from ..io.truth import truth_from_file
-from ..pipeline import replay_scale_phase, run_pipeline
+from ..pipeline import run_pipeline
+from ..replay import replay_scale_phase
 from .declination import check_declination, resolve_declination, with_declination, yaw_reference
 from .rates import resolve_imu_rate
 from .run_folder import RunFiles, write_run_folder
 from .scoring import recording_scores, truth_in_world
-from .sensor_report import format_sensor_report, sensor_report, sensor_warnings, unused_warnings
+from .sensor_report import format_sensor_report, sensor_report, sensor_warnings, stillness_line, unused_warnings
 from .summary import run_summary
+
+
+RECORDING_VO_SIGMA_P_M = 0.1  # [m]; chosen on V1_01 with SVO 2.0 / 3 and ICE-BA stereo / 7 (docs/design.md 13.16)
+RECORDING_VO_SIGMA_THETA_RAD = math.radians(1.0)  # [rad]
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -83,18 +92,23 @@ def read_camera_extrinsic(path: str | Path) -> np.ndarray:
     return read_kalibr_camchain(p).T_BC
 
 
-def read_input(input_path: str | Path, calib: Calibration | None) -> Dataset:
-    """The recording; ``calib`` (when given) replaces what the recording carries."""
+def read_input(input_path: str | Path, calib: Calibration | None, topics: dict | None = None,
+               skip_topics: tuple[str, ...] = ()) -> Dataset:
+    """The recording; ``calib`` (when given) replaces what the recording carries; ``topics`` (role ->
+    topic) and ``skip_topics`` go to a bag's or ULog's reader (``--topic``, ``--skip-topic``)."""
     from ..io import dataset_format
 
     path = Path(input_path)
     if not path.exists():
         raise InputError(f"{path}: no such file or folder")
     fmt = dataset_format(path)
+    picks = ({"topics": topics} if topics else {}) | ({"skip_topics": tuple(skip_topics)} if skip_topics else {})
     if fmt == "asl":
+        if picks:
+            raise InputError(f"{path}: --topic and --skip-topic apply to a ROS bag or a ULog, not an ASL folder")
         ds = read_dataset(path)
         return ds if calib is None else dataclasses.replace(ds, calib=calib)
-    return read_dataset(path, calib=calib) if calib is not None else read_dataset(path)
+    return read_dataset(path, **picks, **({"calib": calib} if calib is not None else {}))
 
 
 def vo_from_file(path: str | Path, t0_ns: int, fmt: str = "auto") -> tuple[VoStream, dict]:
@@ -117,7 +131,11 @@ def frontend_vo(ds: Dataset) -> tuple[Dataset, dict]:
         raise InputError(f"{ds.name}: --vo-frontend needs camera frames (cam0), the recording has none")
     if ds.calib.camera is None:
         raise InputError(f"{ds.name}: --vo-frontend needs the camera model (cam0/sensor.yaml or --calib)")
-    stream, summary = vo_from_images(ds.images, ds.calib.camera)
+    gyro = None
+    if len(ds.imu) >= 2:  # the gyro as the VO's rotation prior (a start only: uavpose.vo.gyro)
+        from ..vo.gyro import GyroPrior
+        gyro = GyroPrior(ds.imu.t_s, ds.imu.gyro_rad_s, ds.calib.T_BC)
+    stream, summary = vo_from_images(ds.images, ds.calib.camera, gyro=gyro)
     if len(stream) == 0:
         raise InputError(f"{ds.name}: the VO front end tracked none of {summary['frames_read']} frames")
     keep = ("frames_read", "tracked", "lost", "not_initialized", "segments", "ms_total_mean", "ms_total_median")
@@ -143,9 +161,11 @@ def range_from_folder(path: str | Path, t0_ns: int) -> tuple[RangeStream, dict, 
     return stream, sensor, reports.get("range0", {})
 
 
-def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config, str, dict]:
+def resolve_config(config_path: str | Path | None, ds: Dataset,
+                   has_vo: bool | None = None) -> tuple[Config, str, dict]:
     """The config, where its IMU noise came from (module docstring) and its IMU rate's record
-    (:func:`uavpose.app.rates.resolve_imu_rate`)."""
+    (:func:`uavpose.app.rates.resolve_imu_rate`). ``has_vo``: whether a VO is to be fused (None:
+    whether ``ds`` has one; a live session says so before its first pose)."""
     cfg = load_yaml(Config, config_path) if config_path is not None else Config()
     raw = (yaml.safe_load(Path(config_path).read_text()) or {}) if config_path is not None else {}
     n = ds.calib.imu_noise
@@ -161,8 +181,13 @@ def resolve_config(config_path: str | Path | None, ds: Dataset) -> tuple[Config,
             gyroscope_random_walk=n.gyroscope_random_walk, rate_hz=n.rate_hz))
         source = rate_by = "the recording's IMU calibration"
     cfg, rate = resolve_imu_rate(cfg, ds, sets_rate, rate_by)
-    sets_heading = isinstance(raw.get("vision"), dict) and "use_mag_heading" in raw["vision"]
-    if ds.mag is not None and ds.vo is None and not sets_heading and cfg.align.use_magnetometer:
+    vision = raw.get("vision") if isinstance(raw.get("vision"), dict) else {}
+    if not {"sigma_p_m", "sigma_theta_rad"} & set(vision):
+        cfg = dataclasses.replace(cfg, vision=dataclasses.replace(
+            cfg.vision, sigma_p_m=RECORDING_VO_SIGMA_P_M, sigma_theta_rad=RECORDING_VO_SIGMA_THETA_RAD))
+    sets_heading = "use_mag_heading" in vision
+    has_vo = ds.vo is not None if has_vo is None else has_vo
+    if ds.mag is not None and not has_vo and not sets_heading and cfg.align.use_magnetometer:
         cfg = dataclasses.replace(cfg, vision=dataclasses.replace(cfg.vision, use_mag_heading=True))
     return cfg, source, rate
 
@@ -211,19 +236,23 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
                   gt: str | Path | None = None, range_path: str | Path | None = None,
                   config_path: str | Path | None = None, align_window: tuple[float, float] | None = None,
                   vo_format: str = "auto", calib_path: str | Path | None = None,
-                  overwrite: bool = False, replay: bool = True, vo_frontend: bool | None = None,
-                  announce=None, declination_deg: float | None = None) -> dict:
+                  overwrite: bool = False, replay: bool = False, vo_frontend: bool | None = None,
+                  announce=None, declination_deg: float | None = None, topics: dict | None = None,
+                  skip_topics: tuple[str, ...] = ()) -> dict:
     """Run a recording and write its run folder; returns the summary (also ``summary.json``).
 
     The folder is built beside ``out_dir`` under a temporary name and renamed at the end, so a
     failed run leaves nothing. ``calib_path``: an ASL folder whose ``sensor.yaml`` files give the
-    calibration (a bag carries none). ``replay``: the scale phase's output from a second pass
-    with the buffered VO poses (:func:`uavpose.pipeline.replay_scale_phase`); False keeps the causal output.
+    calibration (a bag carries none). ``replay``: OFFLINE, the output before the VO's position
+    was first fused from a second pass with the buffered VO poses
+    (:func:`uavpose.replay.replay_scale_phase`), labelled ``replay.offline`` and ``flag_replayed``;
+    the headline metrics stay the causal run's. False (default): the causal output only.
     ``vo_frontend``: run :mod:`uavpose.vo` on the recording's cam0 frames and fuse its poses;
     None (default) does so when the recording has images and no VO (no ``vo`` file, no vo0).
     ``announce``: called with the sensor report's text before the filter runs
     (:mod:`uavpose.app.sensor_report`).
     ``declination_deg``: the magnetic declination to apply; None finds one (:mod:`uavpose.app.declination`).
+    ``topics`` / ``skip_topics``: a bag's or ULog's topic per role and topics left out (:func:`read_input`).
     """
     inputs = (input_path, vo, gt, range_path, config_path, calib_path)
     if config_path is not None:
@@ -232,21 +261,22 @@ def run_recording(input_path: str | Path, out_dir: str | Path, vo: str | Path | 
     check_declination(declination_deg)
     with output_folder(out_dir, inputs, overwrite) as tmp:
         summary, write = _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format,
-                                         calib_path, replay, vo_frontend, announce, declination_deg)
+                                         calib_path, replay, vo_frontend, announce, declination_deg,
+                                         (topics or {}, tuple(skip_topics)))
         write(tmp)
     return summary
 
 
 def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, vo_format, calib_path, replay,
-                    vo_frontend, announce, declination_deg=None):
+                    vo_frontend, announce, declination_deg=None, picks=({}, ())):
     """The summary, and the writer of the run folder (called inside the output folder)."""
-    ds, sources, frontend = _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend)
+    ds, sources, frontend = _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend, picks)
     decl = resolve_declination(ds, input_path, declination_deg)
     ds = with_declination(ds, decl)
     cfg, imu_source, rate = resolve_config(config_path, ds)
     sensors = sensor_report(ds, cfg, sources)
     if announce is not None:
-        announce(format_sensor_report(sensors))
+        announce(format_sensor_report(sensors, stillness_line(ds, cfg)))
     window = static_window(ds, cfg, align_window)
     range_axis = "calibration T_BR"
     if ds.range is not None and ds.calib.T_BR is None:
@@ -262,16 +292,16 @@ def _fuse_recording(input_path, vo, gt, range_path, config_path, align_window, v
     if warnings:
         summary = {"warnings": warnings} | summary
     mask = replayed.pop("mask") if replayed else None
-    summary["replay"] = replayed or {"replayed": False}
+    summary["replay"] = ({**replayed, "offline": True} if replayed else {"replayed": False})
     summary["yaw_reference"] = yaw_reference(decl, res.alignment.used_magnetometer)
     if frontend is not None:
         summary["vo_frontend"] = frontend
     truth_W, metrics = None, None
     if ds.truth is not None:
-        truth_W = truth_in_world(ds.truth, res)
-        summary["metrics"] = recording_scores(truth_W, ds.truth, res)
+        truth_W = truth_in_world(ds.truth, causal)
+        summary["metrics"] = recording_scores(truth_W, ds.truth, causal)  # the headline: causal
         if res is not causal:
-            summary["metrics"]["ate_se3_rmse_m_causal"] = recording_scores(truth_W, ds.truth, causal)["ate_se3_rmse_m"]
+            summary["metrics"]["ate_se3_rmse_m_offline_replay"] = recording_scores(truth_W, ds.truth, res)["ate_se3_rmse_m"]
         metrics = {"table2": summary["metrics"]["table2"], "ate_se3_rmse_m": summary["metrics"]["ate_se3_rmse_m"]}
     gt_file = None if truth_W is None else Trajectory(truth_W.t_s, truth_W.p, truth_W.q_wxyz, ds.t0_ns)
     files = RunFiles(config=cfg, summary=summary, metrics=metrics, groundtruth=gt_file, replayed=mask)
@@ -287,10 +317,11 @@ def scale_phase_poses(ds: Dataset, res) -> int:
     return int(((ds.vo.t_s > res.t_s[0] - 1e-9) & (ds.vo.t_s < end)).sum())
 
 
-def _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend) -> tuple[Dataset, dict, dict | None]:
+def _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend,
+              picks=({}, ())) -> tuple[Dataset, dict, dict | None]:
     """The recording with what the flags add; where each stream came from; the front end's summary."""
     calib = read_calibration(calib_path) if calib_path is not None else None
-    ds = read_input(input_path, calib)
+    ds = read_input(input_path, calib, *picks)
     sources = {"input": str(input_path)}
     if vo is not None:
         vo_stream, rep = vo_from_file(vo, ds.t0_ns, vo_format)

@@ -18,11 +18,12 @@ import numpy as np
 
 from ..config import dump_yaml
 from ..errors import UavposeError
-from ..eval.run_files import INNOVATION_COLUMNS, SCALE_COLUMNS, SCALE_PAIR_COLUMNS, STATE_COLUMNS
+from ..eval.run_files import INNOVATION_COLUMNS, SCALE_COLUMNS, SCALE_PAIR_COLUMNS, STATE_COLUMNS, TIME_OFFSET_COLUMNS
 from ..io.assemble import to_ns
 from ..io.atomic import atomic_open, atomic_write_text
 from ..io.trajectory import Trajectory, format_seconds, write_tum
-from ..pipeline import RunResult, scale_in_use
+from ..pipeline import RunResult
+from ..replay import scale_in_use
 
 HEALTH_FLAGS = ("imu_gap", "fusing", "replayed")
 
@@ -99,6 +100,15 @@ def write_scale(run_dir: Path, res: RunResult, t0_ns: int) -> None:
             f.write(f"{p.z:.10g},{p.h:.10g},{next(w) if p.used else 0.0:.6g},{int(p.used)}\n")
 
 
+def write_time_offset(path: Path, res: RunResult, t0_ns: int) -> None:
+    """``time_offset.csv``: t_d and its sigma [s] after each accepted VO pose (docs/design.md 3.9)."""
+    with atomic_open(path) as f:
+        f.write(",".join(TIME_OFFSET_COLUMNS) + "\n")
+        if res.time_offset:
+            for t, (_, td, sig) in zip(_stamps(np.array([r[0] for r in res.time_offset]), t0_ns), res.time_offset):
+                f.write(f"{t},{td:.9g},{sig:.6g}\n")
+
+
 @dataclass(frozen=True)
 class RunFiles:
     """What a run folder holds beside the :class:`~uavpose.pipeline.RunResult`'s own files."""
@@ -124,6 +134,7 @@ def write_run_folder(run_dir: Path, res: RunResult, t0_ns: int, files: RunFiles)
     write_states(run_dir / "states.csv", res, t0_ns, files.replayed)
     write_innovations(run_dir / "innovations.csv", res, t0_ns)
     write_scale(run_dir, res, t0_ns)
+    write_time_offset(run_dir / "time_offset.csv", res, t0_ns)
     atomic_write_text(run_dir / "config.yaml", dump_yaml(files.config))
     if files.metrics is not None:
         write_json(run_dir / "metrics.json", files.metrics, files.strict_json)

@@ -5,9 +5,12 @@ the mean of the scores over seeds."""
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..dataset import Dataset, Truth
+from ..errors import InputError
 from ..eval.alignment import align
 from ..eval.association import associate_trajectories
 from ..eval.consistency import consistency_over_runs, nees, nees_summary, nis_summary, state_error_vector
@@ -18,7 +21,10 @@ from ..filter.eskf import NominalState
 from ..geometry import quat_to_rot, quats_to_rots, rots_to_quats
 from ..io.truth import interpolate_poses
 from ..pipeline import RunResult
+from .summary import time_offset_summary
 
+
+log = logging.getLogger(__name__)
 
 def result_trajectory(res: RunResult) -> Trajectory:
     return Trajectory(res.t_s, res.p_WB, res.q_WB)
@@ -38,7 +44,10 @@ def table2_scores(res: RunResult, truth_W: Trajectory) -> dict:
         vo = res.vo_world
         keep = vo["t_s"] >= res.t_s[0]
         if keep.any():
-            out["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth_W)
+            try:  # a VO whose stamps match none of the truth's (a truth at the camera's times, shifted): no row
+                out["vo"] = table2_blocks(Trajectory(vo["t_s"][keep], vo["p_WB"][keep], vo["q_WB"][keep]), truth_W)
+            except InputError as e:
+                log.warning("Table 2: no VO-alone row (%s)", e)
     return out
 
 
@@ -58,6 +67,9 @@ def truth_in_world(truth: Truth, res: RunResult) -> Trajectory:
     return Trajectory(truth.t_s, truth.p_WB @ R_WG.T + t_WG, rots_to_quats(R_WB))
 
 
+FIRST_S = 20.0  # the first seconds of the output, scored on their own too [s]
+
+
 def recording_scores(truth_W: Trajectory, truth: Truth, res: RunResult) -> dict:
     """A recording's scores: Table 2 blocks against the truth in W, and the SE(3)-aligned ATE."""
     fused = result_trajectory(res)
@@ -66,6 +78,10 @@ def recording_scores(truth_W: Trajectory, truth: Truth, res: RunResult) -> dict:
     a = ate(align(est_a, gt_a, "se3")[0], gt_a)
     out["ate_se3_rmse_m"] = a["trans"]["rmse"]
     out["ate_se3"] = a
+    first = np.flatnonzero(est_a.t_s < est_a.t_s[0] + FIRST_S)  # the start alone, aligned on its own
+    if len(first) >= 3:
+        e, g = est_a.subset(first), gt_a.subset(first)
+        out[f"ate_se3_rmse_m_first_{FIRST_S:.0f}s"] = ate(align(e, g, "se3")[0], g)["trans"]["rmse"]
     out["ate_associated_poses"] = len(est_a)
     out["truth_frame"] = "truth moved into W by position and yaw at the filter's first output (uavpose.app.run docstring)"
     return out
@@ -83,6 +99,9 @@ def simulation_scores(ds: Dataset, res: RunResult) -> dict:
     out["rate_hz"] = float(1.0 / np.mean(dt)) if len(dt) else 0.0
     out["fusing_since_s"] = sc.fusing_since_s
     out["updates"] = {k: dict(v) for k, v in res.update_counts.items()}
+    t_d = time_offset_summary(res)
+    out["time_offset"] = {"estimate_s": t_d["estimate_s"], "sigma_s": t_d["sigma_s"],
+                          "truth_s": float(ds.meta.get("vo_time_offset_s", 0.0))}
     out["consistency"] = run_consistency(res, ds.truth)
     out["streams"] = {k: vars(v) for k, v in res.counts.items()}
     return out

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..aiding.still import stillness_enabled
 from ..config import Config
 from ..dataset import Dataset
 
@@ -52,18 +53,32 @@ def sensor_report(ds: Dataset, cfg: Config, sources: dict) -> list[dict]:
                      "samples": int(len(t)), "rate_hz": float(1.0 / np.median(dt)) if len(dt) else None,
                      "span_s": [float(t[0] - t_imu0), float(t[-1] - t_imu0)], "units": UNITS[name],
                      "fused": fused, "role": how})
+    for topic, why in (ds.meta.get("topics_skipped") or {}).items():  # unusable topics the reader left out
+        rows.append({"stream": why.split(":", 1)[0], "source": topic, "samples": 0, "rate_hz": None, "span_s": None,
+                     "units": None, "fused": False, "role": "skipped by the reader:" + why.split(":", 1)[-1]})
     return rows
 
 
-def format_sensor_report(rows: list[dict]) -> str:
-    """The report as printed: one line per stream."""
+def stillness_line(ds: Dataset, cfg: Config) -> str:
+    """The stillness updates' line of the report (:mod:`uavpose.aiding.still`): on or off, and why."""
+    on, why = stillness_enabled(cfg, ds.vo is not None, ds.range is not None)
+    what = ("zero velocity" + (" and zero rate" if cfg.still.gyro_bias_update else "") + " wherever the IMU is still"
+            if on else "off")
+    return f"  zupt   stillness updates: {what} ({why})"
+
+
+def format_sensor_report(rows: list[dict], extra: str | None = None) -> str:
+    """The report as printed: one line per stream (and ``extra``, the stillness line)."""
     lines = ["sensors:"]
     for r in rows:
+        if r["span_s"] is None:
+            lines.append(f"  {r['stream']:<6} topic {r['source']}: {r['role']}")
+            continue
         rate = f"{r['rate_hz']:.1f} Hz" if r["rate_hz"] else "one sample"
         lines.append(f"  {r['stream']:<6} {r['samples']:>7} samples at {rate:<10} over [{r['span_s'][0]:.2f}, "
                      f"{r['span_s'][1]:.2f}] s, {r['units']}: {'fused, ' if r['fused'] else ''}{r['role']} "
                      f"({r['source']})")
-    return "\n".join(lines)
+    return "\n".join(lines + ([extra] if extra else []))
 
 
 def sensor_warnings(ds: Dataset) -> list[str]:
@@ -71,7 +86,8 @@ def sensor_warnings(ds: Dataset) -> list[str]:
     out = []
     if ds.vo is None and ds.range is None:
         out.append("position unaided: no VO and no range sensor, so the position is the IMU's alone (stillness "
-                   "updates only in the alignment window): expect it to drift by metres within a minute")
+                   "updates only where the IMU shows the vehicle still, still.mode): expect it to drift by metres "
+                   "within a minute of motion")
     elif ds.vo is not None and ds.range is None:
         out.append("VO without a metric scale source: no range sensor for the take-off scale, so the VO is not fused")
     return out
@@ -98,4 +114,5 @@ def unused_warnings(streams: dict, cfg: Config, waiting: dict[str, int] | None =
     return out
 
 
-__all__ = ["UNITS", "UNUSED_FRACTION", "format_sensor_report", "sensor_report", "sensor_warnings", "unused_warnings"]
+__all__ = ["UNITS", "UNUSED_FRACTION", "format_sensor_report", "sensor_report", "sensor_warnings", "stillness_line",
+           "unused_warnings"]

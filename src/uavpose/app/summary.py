@@ -34,6 +34,8 @@ def stream_summary(ds: Dataset, res: RunResult) -> dict:
         before = len(stream) - c.read if name != "vo" else 0
         out[name] = {"read": len(stream), "used": c.used, "gated": c.gated, "unused": c.unused + before,
                      "late": c.late, "dropped": c.dropped, "before_filter": int((stream.t_s <= t_start).sum())}
+    if "zupt" in res.counts and res.counts["zupt"].read:  # stillness updates (aiding/still.py): its own stream
+        out["zupt"] = vars(res.counts["zupt"]) | {"source": "IMU stillness detector"}
     for key, rep in reports.items():
         name = {"imu0": "imu", "range0": "range", "vo0": "vo", "mag0": "mag", "state_groundtruth_estimate0": "truth",
                 "cam0": "images"}.get(key, key)
@@ -67,6 +69,17 @@ def scale_summary(res: RunResult) -> dict:
             "accepted_wide": sc.accepted_wide, "fusing_since_s": sc.fusing_since_s}
 
 
+def time_offset_summary(res: RunResult) -> dict:
+    """The camera-IMU time offset t_d (docs/design.md 3.9): the estimate and its sigma at the end
+    (the prior while no VO pose was fused; the fixed value when it is no state), the prior."""
+    v = res.config.vision
+    estimated = v.time_offset_sigma_s > 0.0
+    _, value, sigma = res.time_offset[-1] if res.time_offset else (None, v.time_offset_s, v.time_offset_sigma_s)
+    return {"estimate_s": float(value), "sigma_s": float(sigma) if estimated else None, "estimated": estimated,
+            "updates": len(res.time_offset), "prior_s": v.time_offset_s, "prior_sigma_s": v.time_offset_sigma_s,
+            "convention": "a VO pose stamped t (camera clock) shows the body at t + t_d (IMU clock)"}
+
+
 def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
     """What a user must hear about a run: a source that was given and never fused (and why), a
     VO map that jumped, a range sensor that stuck, IMU samples skipped or clipped, a corrupt file."""
@@ -77,6 +90,12 @@ def fusion_warnings(ds: Dataset, res: RunResult) -> list[str]:
                "pairs used: no range sensor, no climb within its reach, or too few pairs)" if not res.scale.accepted
                else f"{v.gated} gated, {v.unused} unused, {v.late} late, {v.dropped} malformed")
         out.append(f"VO: none of its {len(ds.vo)} poses was fused: {why}; the position is the INS's alone")
+    elif ds.vo is not None and len(ds.vo) and (why := vo_coverage_problem(ds)):  # its attitude alone, worthless
+        out.append(f"VO: its {len(ds.vo)} pose(s) gave no position: {why}; the position is the INS's alone")
+    elif ds.vo is not None and len(ds.vo) and res.scale.fusing_since_s is None:  # vision.scale_mode "state"
+        out.append(f"VO: only its attitude was fused: lambda's prior was never known ({res.scale.n_used} of "
+                   f"{len(res.scale.pairs)} height-change pairs used: no range sensor, no climb within its reach, "
+                   "or too few pairs); the position is the INS's alone")
     elif ds.vo is not None and (n_out := vo_outside_imu(ds)):
         out.append(f"VO: {n_out} of its {len(ds.vo)} poses lie outside the IMU's time span and were not fused")
     if ds.range is not None and len(ds.range) and c["range"].used == 0:
@@ -118,13 +137,16 @@ def run_summary(ds: Dataset, res: RunResult, cfg: Config, sources: dict, imu_sou
         "streams": stream_summary(ds, res),
         "alignment": {**alignment_summary(res, ds, cfg), "window_given": align_window is not None},
         "scale": scale_summary(res),
+        "time_offset": time_offset_summary(res),
         "range_axis": range_axis if ds.range is not None else None,
         "imu_noise_source": imu_source,
         "updates": {k: dict(v) for k, v in res.update_counts.items()},
+        "stillness": res.stillness,
     }
 
 
-__all__ = ["alignment_summary", "fusion_warnings", "run_summary", "scale_summary", "stream_summary"]
+__all__ = ["alignment_summary", "fusion_warnings", "run_summary", "scale_summary", "stream_summary",
+           "time_offset_summary"]
 
 
 def damaged_file_warnings(ds: Dataset) -> list[str]:

@@ -31,6 +31,7 @@ from .run_files import (
     INNOVATION_COLUMNS,
     SCALE_COLUMNS,
     SCALE_PAIR_COLUMNS,
+    TIME_OFFSET_COLUMNS,
     columns_xyz,
     read_csv_columns,
     read_json,
@@ -157,6 +158,20 @@ def _scale_section(run_dir: Path) -> dict:
     return _section("scale", "Monocular scale", images=[plots.png_base64(plots.scale_figure(scale, pairs))], note=note)
 
 
+def _time_offset_section(run_dir: Path) -> dict:
+    """t_d and its ±3σ over time (docs/design.md 3.9), from time_offset.csv."""
+    td = _optional_csv(run_dir, "time_offset.csv", TIME_OFFSET_COLUMNS)
+    if td is None or len(td["t"]) == 0:
+        return _section("time_offset", "Camera-IMU time offset", available=False,
+                        note="time_offset.csv not available or empty (t_d not estimated, or no VO pose fused).")
+    ms = 1e3 * np.column_stack([td["estimate"], td["sigma"]])
+    band = np.column_stack([ms[:, 1], np.full(len(ms), np.nan)])  # ±3σ about t_d; none about σ
+    fig = plots.series_figure(td["t"], ms, ("t_d", "σ(t_d)"), "ms", band,
+                              title="t_d: a VO pose stamped t shows the body at t + t_d")
+    note = f"final t_d = {ms[-1, 0]:.2f} ± {ms[-1, 1]:.2f} ms (1σ), over {len(td['t'])} VO poses."
+    return _section("time_offset", "Camera-IMU time offset", images=[plots.png_base64(fig)], note=note)
+
+
 def _innovation_sections(run_dir: Path, gate_probability: float) -> list[dict]:
     innov = _optional_csv(run_dir, "innovations.csv", INNOVATION_COLUMNS)
     counts = stream_counts(run_dir)
@@ -223,6 +238,7 @@ def build_context(run_dir: str | Path) -> dict:
     sections += _states_sections(est, gt, states)
     sections.append(_error_section(est, gt, states))
     sections.append(_scale_section(run_dir))
+    sections.append(_time_offset_section(run_dir))
     sections += _innovation_sections(run_dir, float(gate))
     sections.append(_table2_section(est, gt, metrics))
     sections.append(_health_section(states))

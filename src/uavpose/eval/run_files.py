@@ -23,6 +23,9 @@ report section say "not available"):
     ``t, estimate, sigma, n_pairs``: the WLS scale λ̂ and its standard error σ_λ (docs/design.md 6).
 ``scale_pairs.csv``
     ``z_vo, h_range, weight, used`` (used 1/0): the height-change pairs [VO units, m].
+``time_offset.csv``
+    ``t, estimate, sigma``: the camera-IMU time offset t_d and its one-sigma [s] after each
+    accepted VO pose (docs/design.md 3.9).
 ``streams.csv`` or ``summary.json``
     Per-stream counts: csv ``stream, used, gated, late``; or json ``{"streams": {name: {"used":
     n, "gated": n, "late": n}}, ...}`` (other keys are shown as they are).
@@ -60,6 +63,7 @@ HEALTH_FLAG_PREFIX = "flag_"
 INNOVATION_COLUMNS = ("t", "type", "nis", "dof", "accepted")
 SCALE_COLUMNS = ("t", "estimate", "sigma", "n_pairs")
 SCALE_PAIR_COLUMNS = ("z_vo", "h_range", "weight", "used")
+TIME_OFFSET_COLUMNS = ("t", "estimate", "sigma")
 STREAM_COLUMNS = ("stream", "used", "gated", "late")
 
 

@@ -8,14 +8,17 @@ used by the writers: ``t0_ns + round(t_s * 1e9)``, exact to 1 ns for recordings 
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from ..dataset import (Calibration, Dataset, ImageStream, ImuStream, MagStream, RangeStream, Truth,
                        VoStream)
 from ..errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -117,3 +120,17 @@ def simulated_streams(meta: dict[str, Any], present: list[str]) -> set[str]:
     if isinstance(sim, str):
         return {sim} & set(present)
     return set(sim) & set(present)
+
+
+def read_optional(source: Any, topic: str, role: str, read: Callable[[], None], skipped: dict[str, str]) -> bool:
+    """``read()`` one optional stream (a bag's or a ULog's topic); when it raises :class:`InputError`
+    the topic is skipped with one warning naming it and why (``skipped[topic]``), and False is
+    returned: the run goes on without it."""
+    try:
+        read()
+    except InputError as e:
+        why = str(e).split(f" topic {topic}: ", 1)[-1].split(f"{source}: ", 1)[-1]
+        log.warning("%s: topic %s (%s) skipped, the run goes on without it: %s", source, topic, role, why)
+        skipped[topic] = f"{role}: {why}"
+        return False
+    return True

@@ -10,7 +10,7 @@ Topics (PX4 message definitions; stamps ``timestamp_sample`` when the topic has 
   newer logs, ``latitude_deg, longitude_deg, altitude_msl_m``), ``fix_type`` (rows below a 3-D
   fix, 3, are left out and counted), ``time_utc_usec`` (0 when the receiver had no time).
 
-Frames: W is ENU, B is FLU (docs/design.md 2), so ``q_WB = Q_ENU_NED ⊗ q_NED_FRD ⊗ Q_FRD_FLU`` and
+Frames (:mod:`uavpose.io.px4_frames`): W is ENU, B is FLU (docs/design.md 2), so ``q_WB = Q_ENU_NED ⊗ q_NED_FRD ⊗ Q_FRD_FLU`` and
 ``p_W = (y, x, -z)``. GPS positions go from WGS-84 geodetic to ECEF to ENU about the first 3-D fix.
 Rows follow the :mod:`uavpose.io.table` policy (non-finite or non-unit -> malformed, then order).
 :func:`px4_reference` does the mapping on pyulog-like ``data_list`` objects so it can be tested alone.
@@ -26,8 +26,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..errors import InputError
-from ..geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz, quats_mul
+from ..geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 from .checks import unit_quaternion_rows
+from .px4_frames import attitude_ned_frd_enu_flu, world_ned_enu
 from .table import ReadReport, Table, finish
 from .trajectory import Trajectory
 from .ulog import open_ulog
@@ -38,8 +39,6 @@ GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
 TOPICS = (ATTITUDE, LOCAL_POSITION, *GPS_TOPICS)
 PARAMS = ("EKF2_MAG_DECL", "EKF2_DECL_TYPE")
 FIX_3D = 3  # PX4 fix_type of a 3-D fix
-Q_ENU_NED = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])  # 180 deg about (1, 1, 0)/sqrt 2: NED axes in ENU
-Q_FRD_FLU = np.array([0.0, 1.0, 0.0, 0.0])  # 180 deg about x: FLU axes in FRD
 WGS84_A_M = 6378137.0
 WGS84_E2 = 6.69437999014e-3
 FRAME_CONVERSION = ("q_WB = Q_ENU_NED * q_NED_FRD * Q_FRD_FLU (W: ENU, B: FLU; Hamilton, w x y z); "
@@ -99,20 +98,6 @@ def _trajectory(t_ns: np.ndarray, p: np.ndarray, q_wxyz: np.ndarray) -> Trajecto
     return Trajectory((t_ns - t0) * 1e-9, p, q_wxyz, t0)
 
 
-def attitude_to_world(q_ned_frd: np.ndarray) -> np.ndarray:
-    """``q_WB`` (ENU/FLU) of PX4 attitudes ``q_NED_FRD``, (N, 4) w x y z (module docstring)."""
-    q = np.asarray(q_ned_frd, dtype=float)
-    left = quats_mul(np.broadcast_to(Q_ENU_NED, q.shape), q)
-    q_WB = quats_mul(left, np.broadcast_to(Q_FRD_FLU, q.shape))
-    return q_WB * np.where(q_WB[:, :1] < 0, -1.0, 1.0)  # w >= 0, one sign per rotation
-
-
-def ned_to_enu(p_ned: np.ndarray) -> np.ndarray:
-    """ENU positions of NED ones: ``(y, x, -z)``."""
-    p = np.asarray(p_ned, dtype=float)
-    return np.column_stack([p[:, 1], p[:, 0], -p[:, 2]])
-
-
 def geodetic_to_enu(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray, origin: GpsFix) -> np.ndarray:
     """ENU [m] about ``origin`` of WGS-84 positions (through ECEF; exact, no flat-earth step)."""
 
@@ -141,7 +126,7 @@ def _attitude(item: Any, source: str, reports: dict) -> Trajectory:
     bad = unit_quaternion_rows(np.where(np.isfinite(q), q, 0.0))
     tab = _rows(src, _stamps_ns(item.data, src), q, bad)
     reports[ATTITUDE] = {**tab.report.as_dict(), "multi_id": int(item.multi_id)}
-    return _trajectory(tab.t_ns, np.zeros((len(tab.t_ns), 3)), attitude_to_world(tab.values))
+    return _trajectory(tab.t_ns, np.zeros((len(tab.t_ns), 3)), attitude_ned_frd_enu_flu(tab.values))
 
 
 def _pose(item: Any, attitude: Trajectory, source: str, reports: dict) -> Trajectory | None:
@@ -161,7 +146,7 @@ def _pose(item: Any, attitude: Trajectory, source: str, reports: dict) -> Trajec
     if not keep.any():
         reports[LOCAL_POSITION] = {**rep, "used": 0, "multi_id": int(item.multi_id)}
         return None
-    tab = _rows(src, t_all[keep], ned_to_enu(p[keep]), np.zeros(int(keep.sum()), dtype=bool))
+    tab = _rows(src, t_all[keep], world_ned_enu(p[keep]), np.zeros(int(keep.sum()), dtype=bool))
     reports[LOCAL_POSITION] = {**rep, **{k: v for k, v in tab.report.as_dict().items() if k != "rows"},
                                "multi_id": int(item.multi_id)}
     t_s = (tab.t_ns - attitude.t0_ns) * 1e-9
@@ -244,5 +229,5 @@ def read_gps_site(path: str | Path) -> tuple[GpsFix | None, dict]:
     return None, params
 
 
-__all__ = ["FRAME_CONVERSION", "GpsFix", "Px4Reference", "attitude_to_world", "geodetic_to_enu",
-           "ned_to_enu", "px4_reference", "read_gps_site", "read_px4_reference"]
+__all__ = ["FRAME_CONVERSION", "GpsFix", "Px4Reference", "geodetic_to_enu",
+           "px4_reference", "read_gps_site", "read_px4_reference"]

@@ -17,12 +17,18 @@ Messages (header stamps are the sample times; docs/design.md section 9):
 
 Topics are found by message type when exactly one topic has it (pose topics: names with
 ``truth``/``gt``/``vicon``/``leica``/``mocap`` go to truth, the others to vo); otherwise an
-:class:`InputError` names the candidates. ``topics={"images": None}`` skips a stream. Message
-decoding failures and bad values count as malformed rows (:mod:`uavpose.io.table` policy).
+:class:`InputError` names the candidates. ``topics={"vo": "/odom"}`` picks a topic for a stream
+(``uavpose run --topic /odom=vo``), ``topics={"images": None}`` skips a stream, ``skip_topics``
+leaves topics out by name (``--skip-topic``). Message decoding failures and bad values count as
+malformed rows (:mod:`uavpose.io.table` policy). A topic other than the IMU's that is unusable by that
+policy (no messages, all or too many invalid: zero quaternions, NaN, undecodable) or fails its
+checks is skipped with one warning naming it and why (``meta["topics_skipped"]``); the run goes
+on with the rest. The IMU topic is required: an unusable one is an error.
 """
 
 from __future__ import annotations
 
+import logging
 import re
 from pathlib import Path
 from typing import Any, Callable
@@ -32,7 +38,7 @@ import numpy as np
 from ..dataset import Calibration, Dataset, check_range_limits
 from ..errors import InputError
 from ..geometry import quats_to_rots
-from .assemble import NsStreams, build_dataset
+from .assemble import NsStreams, build_dataset, read_optional
 from .checks import check_acc, check_gyro, check_mag
 from .rosbag_open import open_bag
 from .table import ReadReport, Table, finish
@@ -47,6 +53,7 @@ STREAM_TYPES = {
     "vo": POSE_TYPES,
     "truth": POSE_TYPES,
 }
+log = logging.getLogger(__name__)
 _TRUTH_TOKENS = {"gt", "truth", "groundtruth", "vicon", "leica", "mocap", "optitrack"}
 _SEGMENT_RE = re.compile(r"_map_(\d+)$")
 
@@ -115,7 +122,7 @@ def _dec_pose(msg: Any) -> tuple[list[float], Any]:
     vel = _vec(msg.twist.twist.linear) if hasattr(msg, "twist") else [np.nan] * 3
     q = _quat_wxyz(pose.orientation)
     if abs(np.linalg.norm(q) - 1.0) > 1e-3:
-        raise ValueError("quaternion is not unit")
+        raise ValueError(f"quaternion {np.round(q, 3).tolist()} is not unit")
     return _vec(pose.position) + _quat_wxyz(pose.orientation) + vel, str(msg.header.frame_id)
 
 
@@ -149,7 +156,8 @@ def _collect(reader: Any, conn: Any, decode: Callable, width: int, source: str, 
             v, extra = decode(msg)
         except Exception as e:  # noqa: BLE001 - any decoding failure of one message is a malformed row
             rep.malformed += 1
-            rep.note(k, f"cannot decode ({type(e).__name__})")
+            rep.note(k, f"cannot decode ({type(e).__name__}: {_first_line(e)[:60]})" if isinstance(e, ValueError)
+                     else f"cannot decode ({type(e).__name__})")
             continue
         if not all(np.isfinite(x) or j in nan_ok for j, x in enumerate(v[:width])):
             rep.malformed += 1
@@ -168,20 +176,21 @@ def _collect(reader: Any, conn: Any, decode: Callable, width: int, source: str, 
 
 def read_bag(path: str | Path, topics: dict[str, str | None] | None = None, vo_topic: str | None = None,
              gt_topic: str | None = None, calib: Calibration | None = None,
-             image_dir: str | Path | None = None) -> Dataset:
+             image_dir: str | Path | None = None, skip_topics: tuple[str, ...] = ()) -> Dataset:
     """Read a ROS 1 or ROS 2 bag into a :class:`Dataset` (module docstring for the rules)."""
     path = Path(path)
-    topics = dict(topics or {})
+    topics = dict(topics or {}) | {"_skip": tuple(skip_topics)}
     if vo_topic is not None:
         topics["vo"] = vo_topic
     if gt_topic is not None:
         topics["truth"] = gt_topic
     reader, (chosen, s, range_limits, skipped) = _read_or_scan(path, topics, image_dir)
     if calib is None:
-        if range_limits:
-            check_range_limits(range_limits[0], range_limits[1], f"{path}: the range topic's min_range, max_range")
         calib = Calibration(**({"range_min_m": range_limits[0], "range_max_m": range_limits[1]} if range_limits else {}))
+    dropped = chosen.pop("_skipped", {})
     meta = {"source": str(path), "format": "rosbag", "topics": chosen, "simulated": False}
+    if dropped:
+        meta["topics_skipped"] = dropped
     if skipped:
         meta["images_skipped"] = skipped
     if reader.damage is not None:
@@ -214,25 +223,29 @@ def _read_or_scan(path: Path, topics: dict, image_dir: Any) -> tuple[Any, tuple]
 
 
 def _read_opened(reader: Any, path: Path, topics: dict, image_dir: Any) -> tuple:
+    topics = dict(topics)
+    skip = set(topics.pop("_skip", ()))
     conns = {c.topic: c for c in reader.connections}
+    unknown = sorted(skip - set(conns))
+    if unknown:
+        raise InputError(f"{path}: --skip-topic {', '.join(unknown)}: not in the bag (have {', '.join(sorted(conns))})")
+    conns = {t: c for t, c in conns.items() if t not in skip}
     chosen = select_topics({t: c.msgtype for t, c in conns.items()}, topics, path)
     return (chosen, *_read_streams(reader, conns, chosen, path, image_dir))
 
 
 def _warn_damaged(path: Path, damage: dict, reports: dict) -> None:
     """A bag read by a scan: say so, with the bytes parsed and the messages used per stream."""
-    import logging
-
     read, total = damage["bytes_read"], damage["bytes_total"]
     how = f"{read} of {total} bytes parsed" if read is not None else f"{total} bytes, rows read up to the damage"
     per = ", ".join(f"{k} {r['used']}" for k, r in reports.items())
-    logging.getLogger(__name__).warning("%s: truncated or corrupt bag (%s); read as far as it parses: %s; "
+    log.warning("%s: truncated or corrupt bag (%s); read as far as it parses: %s; "
                                         "messages used: %s", path, damage["reason"], how, per)
 
 
 def _read_streams(reader: Any, conns: dict, chosen: dict, path: Path, image_dir: Any) -> tuple[NsStreams, Any, int]:
-    import logging
-
+    """The IMU (required), then each optional stream through :func:`uavpose.io.assemble.read_optional` (a topic it cannot
+    use is skipped, its stream absent, named in ``chosen["_skipped"]``)."""
     s = NsStreams()
     range_limits = None
     skipped = 0
@@ -245,35 +258,47 @@ def _read_streams(reader: Any, conns: dict, chosen: dict, path: Path, image_dir:
     check_acc(tab.values[:, 3:6], [], src("imu"))
     s.imu = {"t_ns": tab.t_ns, "gyro_rad_s": tab.values[:, 0:3], "acc_m_s2": tab.values[:, 3:6]}
     s.reports["imu"] = tab.report.as_dict()
-    if chosen["mag"]:
+    def read_mag() -> None:
         tab, _, _ = _collect(reader, conns[chosen["mag"]], _dec_mag, 3, src("mag"))
         check_mag(tab.values[:, 0:3], src("mag"))
         s.mag = {"t_ns": tab.t_ns, "field_B": tab.values[:, 0:3]}
         s.reports["mag"] = tab.report.as_dict()
-    if chosen["range"]:
+
+    def read_range() -> None:
+        nonlocal range_limits
         tab, extras, _ = _collect(reader, conns[chosen["range"]], _dec_range, 1, src("range"), nan_ok=(0,))
+        limits = extras[int(tab.values[0, 1])]
+        check_range_limits(limits[0], limits[1], f"{src('range')}: min_range, max_range")
         s.range = {"t_ns": tab.t_ns, "range_m": tab.values[:, 0]}
-        range_limits = extras[int(tab.values[0, 1])]
+        range_limits = limits
         s.reports["range"] = tab.report.as_dict()
-    for stream in ("vo", "truth"):
-        if chosen[stream]:
+
+    def read_pose(stream: str) -> Callable[[], None]:
+        def read() -> None:
             tab, extras, rec = _collect(reader, conns[chosen[stream]], _dec_pose, 7, src(stream))
             setattr(s, stream, _pose_stream(stream, tab, extras, rec))
             s.reports[stream] = tab.report.as_dict()
-    if chosen["images"]:
+        return read
+
+    def read_images() -> None:
+        nonlocal skipped
         tab, extras, _ = _collect(reader, conns[chosen["images"]], _dec_image, 0, src("images"))
         idx = tab.values[:, 0].astype(int).tolist()
         kept = [extras[k] for k in idx]
         if kept and isinstance(kept[0], tuple):
             if image_dir is None:
                 skipped = len(kept)
-                logging.getLogger(__name__).warning("%s: %d compressed images skipped (no image_dir given)",
-                                                    src("images"), skipped)
+                log.warning("%s: %d compressed images skipped (no image_dir given)", src("images"), skipped)
             else:
                 s.images = {"t_ns": tab.t_ns, "paths": _store_compressed(Path(image_dir), tab.t_ns, kept)}
         else:
             s.images = {"t_ns": tab.t_ns, "frames": kept}
         s.reports["images"] = tab.report.as_dict()
+
+    for stream, read in (("mag", read_mag), ("range", read_range), ("vo", read_pose("vo")),
+                         ("truth", read_pose("truth")), ("images", read_images)):
+        if chosen[stream] and not read_optional(path, chosen[stream], stream, read, chosen.setdefault("_skipped", {})):
+            chosen[stream] = None
     return s, range_limits, skipped
 
 

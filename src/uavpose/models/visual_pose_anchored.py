@@ -10,6 +10,10 @@ walk ``w`` and the attitude drift ``a_C``.
 H columns beyond the core block: ``lambda R_WV [d x]`` (R_WV; ``d - e/lambda`` when e is in V),
 ``-I`` (p_WC0), ``-R_WV d`` (lambda), ``E`` (e), ``I`` (t, psi, w) on the position rows;
 ``-R_VC^T`` (R_WV) and ``J_r(a_C)`` (a_C) on the attitude rows.
+
+Only ``theta_WV`` and ``p_WC0`` must be states: a VO error block that is absent (the white model
+has none) counts as zero, and without ``lambda`` (its prior not yet known, docs/design.md 6) the
+position rows use lambda = 1 and have no lambda column; the caller then fuses the attitude rows only.
 """
 
 from __future__ import annotations
@@ -65,8 +69,8 @@ def anchored_visual_pose_model(
     ``aug_x`` / ``aug_slice``: the augmented states' values and their columns in the error state;
     ``p_VC0``: the VO position at V's first frame; ``along_track``: the white along-track error's
     direction (None while hovering, or when that error is a state)."""
-    R_WV, p0, lam = aug_x["theta_WV"], aug_x["p_WC0"], float(aug_x["lambda"][0])
-    e, a_C = aug_x["vo_slow"][:3], aug_x["vo_drift_C"]
+    R_WV, p0, lam = aug_x["theta_WV"], aug_x["p_WC0"], _scale(aug_x)
+    e, a_C = _part(aug_x, "vo_slow", 3), _part(aug_x, "vo_drift_C", 3)
     t_W = np.r_[aug_x["vo_track"][:2], 0.0] if opts.track_state else np.zeros(3)  # along-track error, in W
     R_WB = quat_to_rot(x.q_WB)
     R_BC, p_BC = T_BC[:3, :3], T_BC[:3, 3]
@@ -76,37 +80,59 @@ def anchored_visual_pose_model(
     d = p_VC - p_VC0
     p_meas = p0 + lam * R_WV @ d
     R_meas = R_WV @ R_VC
-    psi = aug_x["vo_scale_path"][:3] + aug_x["vo_drift_W"]
+    psi = _part(aug_x, "vo_scale_path", 3) + _part(aug_x, "vo_drift_W", 3)
     p_pred = p_WC + E @ e + t_W + psi
     R_pred = R_WC @ so3_exp(a_C)
     r = np.concatenate([p_meas - p_pred, so3_log(R_pred.T @ R_meas)])
-    H = _jacobian(R_WB, R_BC, p_BC, R_WV, R_VC, E, e, a_C, p_pred, p0, lam, aug_slice, n_states, opts)
+    H = _jacobian(R_WB, R_BC, p_BC, R_WV, R_VC, E, e, a_C, p_pred, p0, lam, _columns(aug_slice, aug_x, opts),
+                  n_states, opts)
     return r, H, _noise(R_WC, opts, along_track)
 
 
-def _jacobian(R_WB, R_BC, p_BC, R_WV, R_VC, E, e, a_C, p_pred, p0, lam, aug_slice, n_states,
+def _scale(aug_x: Mapping[str, np.ndarray]) -> float:
+    """lambda, 1 while it is no state yet (the position rows are then not fused)."""
+    return float(aug_x["lambda"][0]) if "lambda" in aug_x else 1.0
+
+
+def _part(aug_x: Mapping[str, np.ndarray], name: str, k: int) -> np.ndarray:
+    """The first k values of block ``name``; zeros when the model has no such block."""
+    return np.asarray(aug_x[name][:k], float) if name in aug_x else np.zeros(k)
+
+
+def _columns(aug_slice: Callable[[str], slice], aug_x: Mapping[str, np.ndarray], opts: AnchoredPoseOptions,
+             ) -> np.ndarray:
+    """First columns of theta_WV, p_WC0, lambda, vo_slow, vo_track, vo_scale_path, vo_drift_W,
+    vo_drift_C in the error state; -1 for a block that is absent."""
+    names = ("theta_WV", "p_WC0", "lambda", "vo_slow", "vo_track", "vo_scale_path", "vo_drift_W", "vo_drift_C")
+    return np.array([aug_slice(k).start if k in aug_x and (k != "vo_track" or opts.track_state) else -1
+                     for k in names], dtype=np.int64)
+
+
+def _jacobian(R_WB, R_BC, p_BC, R_WV, R_VC, E, e, a_C, p_pred, p0, lam, cols, n_states,
               opts: AnchoredPoseOptions) -> np.ndarray:
     H = np.zeros((6, n_states))
     H[0:3, Idx.p] = np.eye(3)
     H[0:3, Idx.theta] = -R_WB @ skew(p_BC if opts.slow_in_map else p_BC + R_BC @ e)
     H[3:6, Idx.theta] = so3_exp(a_C).T @ R_BC.T
-    th, pw, sl = aug_slice("theta_WV"), aug_slice("p_WC0"), aug_slice("lambda")
+    th, pw, sl, es, ts, ps, ws, ds = (slice(c, c + 3) if c >= 0 else None for c in cols)
     # The scale and R_WV columns at the PREDICTED displacement, not the measured one: the
     # VO's along-track noise lies along d, and a Jacobian built from it correlates with the
     # residual and walks lambda down (errors in variables).
     d_hat = R_WV.T @ (p_pred - p0) / lam
     H[0:3, th] = lam * R_WV @ skew(d_hat - (e / lam if opts.slow_in_map else 0.0))
     H[0:3, pw] = -np.eye(3)
-    H[0:3, sl] = -(R_WV @ d_hat)[:, None]
-    e_sl = aug_slice("vo_slow")
-    H[0:3, e_sl.start:e_sl.start + 3] = E  # its derivative (order 2) is not seen
-    if opts.track_state:
-        t_sl = aug_slice("vo_track")
-        H[0:2, t_sl.start:t_sl.start + 2] = np.eye(2)
-    H[0:3, aug_slice("vo_scale_path").start + np.arange(3)] = np.eye(3)
-    H[0:3, aug_slice("vo_drift_W")] = np.eye(3)
+    if sl is not None:
+        H[0:3, sl.start] = -(R_WV @ d_hat)
+    if es is not None:
+        H[0:3, es] = E  # its derivative (order 2) is not seen
+    if ts is not None:
+        H[0:2, ts.start:ts.start + 2] = np.eye(2)
+    for blk in (ps, ws):  # psi (the first 3 of vo_scale_path), w
+        if blk is not None:
+            H[0:3, blk] = np.eye(3)
     H[3:6, th] = -R_VC.T
-    H[3:6, aug_slice("vo_drift_C")] = right_jacobian(a_C)
+    if ds is not None:
+        H[3:6, ds] = right_jacobian(a_C)
     return H
 
 
@@ -142,8 +168,7 @@ def anchored_visual_pose_model_compiled(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`anchored_visual_pose_model` by a numba kernel (the tests: the same to 1e-12); what
     the update runs per VO pose."""
-    names = ("theta_WV", "p_WC0", "lambda", "vo_slow", "vo_track", "vo_scale_path", "vo_drift_W", "vo_drift_C")
-    cols = np.array([aug_slice(k).start if k != "vo_track" or opts.track_state else -1 for k in names], dtype=np.int64)
+    cols = _columns(aug_slice, aug_x, opts)
     t_W = np.array([aug_x["vo_track"][0], aug_x["vo_track"][1], 0.0]) if opts.track_state else np.zeros(3)
     noise = np.zeros(12)
     noise[0:3], noise[3:6] = np.square(opts.white_p_C_m), np.square(opts.white_theta_C_rad)
@@ -153,8 +178,8 @@ def anchored_visual_pose_model_compiled(
     f = np.ascontiguousarray
     return _anchored_kernel(
         f(x.p_WB, float), f(x.q_WB, float), f(aug_x["theta_WV"], float), f(aug_x["p_WC0"], float),
-        float(aug_x["lambda"][0]), f(aug_x["vo_slow"][:3], float), f(aug_x["vo_drift_C"], float), t_W,
-        aug_x["vo_scale_path"][:3] + aug_x["vo_drift_W"], f(p_VC, float), f(R_VC, float), f(p_VC0, float),
+        _scale(aug_x), _part(aug_x, "vo_slow", 3), _part(aug_x, "vo_drift_C", 3), t_W,
+        _part(aug_x, "vo_scale_path", 3) + _part(aug_x, "vo_drift_W", 3), f(p_VC, float), f(R_VC, float), f(p_VC0, float),
         f(T_BC, float), cols, n_states, opts.slow_in_map, noise)
 
 
@@ -162,8 +187,8 @@ def anchored_visual_pose_model_compiled(
 def _anchored_kernel(p_WB, q_WB, R_WV, p0, lam, e, a_C, t_W, psi, p_VC, R_VC, p_VC0, T_BC, cols, n, slow_in_map,
                      noise):
     """The residual, H and R of :func:`anchored_visual_pose_model`, written out. ``cols``: the
-    first columns of theta_WV, p_WC0, lambda, vo_slow, vo_track (-1: none), vo_scale_path,
-    vo_drift_W, vo_drift_C; ``noise``: white_p^2 (3), white_theta^2 (3), the along-track g^2,
+    first columns of theta_WV, p_WC0, lambda, vo_slow, vo_track, vo_scale_path, vo_drift_W,
+    vo_drift_C (-1: absent); ``noise``: white_p^2 (3), white_theta^2 (3), the along-track g^2,
     its angle variance, u (3) and 1 when the white along-track term applies."""
     R_WB = so3.quat_to_rot(q_WB)
     R_BC, p_BC = T_BC[:3, :3].copy(), T_BC[:3, 3].copy()
@@ -181,15 +206,19 @@ def _anchored_kernel(p_WB, q_WB, R_WV, p0, lam, e, a_C, t_W, psi, p_VC, R_VC, p_
     H[3:6, 3:6] = so3.mat3(exp_a.T.copy(), R_BC.T.copy())
     d_hat = so3.vec3(R_WV.T.copy(), p_pred - p0) / lam
     H[0:3, cols[0]:cols[0] + 3] = lam * so3.mat3(R_WV, so3.skew(d_hat - e / lam if slow_in_map else d_hat))
-    H[0:3, cols[2]] = -so3.vec3(R_WV, d_hat)
-    H[0:3, cols[3]:cols[3] + 3] = E
+    if cols[2] >= 0:
+        H[0:3, cols[2]] = -so3.vec3(R_WV, d_hat)
+    if cols[3] >= 0:
+        H[0:3, cols[3]:cols[3] + 3] = E
     H[3:6, cols[0]:cols[0] + 3] = -R_VC.T
-    H[3:6, cols[7]:cols[7] + 3] = so3.right_jacobian(a_C)
+    if cols[7] >= 0:
+        H[3:6, cols[7]:cols[7] + 3] = so3.right_jacobian(a_C)
     for i in range(3):  # the core's dp (Idx.p: columns 0-2), -p_WC0 and the position errors psi, w
         H[i, i] = 1.0
         H[i, cols[1] + i] = -1.0
-        H[i, cols[5] + i] = 1.0
-        H[i, cols[6] + i] = 1.0
+        for c in (cols[5], cols[6]):
+            if c >= 0:
+                H[i, c + i] = 1.0
     if cols[4] >= 0:
         H[0, cols[4]] = 1.0
         H[1, cols[4] + 1] = 1.0

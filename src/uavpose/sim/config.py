@@ -148,7 +148,10 @@ class VoSimConfig:
 
     rate_hz: float = 25.0  # camera / VO rate [Hz]
     scale_truth: float = 18.265  # metres per VO unit (the paper's Table 1, outdoor) [-]
-    latency_s: float = 0.040  # t_arrival_s - t_s [s]
+    latency_s: float = 0.040  # image to pose: t_arrival_s - (t_s + time_offset_s), on the IMU clock [s]
+    # The camera-IMU time offset t_d (docs/design.md 3.9): the pose of the image taken at IMU time t
+    # is stamped t - time_offset_s, so a pose stamped t shows the body at t + time_offset_s [s]
+    time_offset_s: float = 0.0
     start: str = "takeoff"  # VO starts at "takeoff" (start of the climb) or "zero" (t = 0)
     pos_white_C_m: tuple[float, float, float] = (0.005, 0.005, 0.015)  # x_C, y_C, z_C (optical) [m]
     pos_drift_V_m_sqrt_s: float = 0.005  # isotropic position random walk in V [m/sqrt(s)]

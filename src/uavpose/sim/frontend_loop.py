@@ -39,6 +39,7 @@ from ..io.output_folder import output_folder
 from ..io.png import encode_png_gray
 from .render import World, make_world, render_frame
 from ..vo import VoConfig, run_vo
+from ..vo.gyro import GyroPrior
 from ..vo.images import vo_from_images
 
 _STREAM_RENDER = 5  # the renderer's noise generator: SeedSequence([seed, 5]) (the sensors use 1-4)
@@ -55,6 +56,7 @@ class FrontendConfig:
     noise_sigma: float = 1.5  # Gaussian pixel noise [grey levels]
     exposure_jitter: float = 0.0  # relative gain standard deviation per frame [-]
     blur_px: int = 0  # horizontal motion blur [px] (0: none)
+    gyro_prior: bool = True  # the simulated gyro (and T_BC) as the VO's rotation prior (uavpose.vo.gyro)
     vo: VoConfig = field(default_factory=VoConfig)
 
 
@@ -130,7 +132,8 @@ def run_frontend(ds: Dataset, cfg: FrontendConfig | None = None, idx: np.ndarray
     cfg = cfg or FrontendConfig()
     timing: dict = {}
     t0 = time.perf_counter()
-    stream, summary = run_vo(render_frames(ds, cfg, idx=idx, timing=timing), _camera(ds), cfg.vo)
+    gyro = GyroPrior(ds.imu.t_s, ds.imu.gyro_rad_s, ds.calib.T_BC) if cfg.gyro_prior else None
+    stream, summary = run_vo(render_frames(ds, cfg, idx=idx, timing=timing), _camera(ds), cfg.vo, gyro)
     wall = time.perf_counter() - t0
     n = max(timing.get("frames", 0), 1)
     summary["render_ms_mean"] = 1e3 * timing.get("render_s", 0.0) / n
@@ -149,6 +152,7 @@ def frontend_dataset(ds: Dataset, cfg: FrontendConfig | None = None) -> tuple[Da
     summary["accuracy"] = acc = vo_alone_accuracy(ds, stream)
     # the emulator's lambda and T_WV do not describe this VO: the Sim(3) fit of its first segment does
     meta = {**ds.meta, "vo_source": "uavpose.vo front end on rendered frames", "vo_start_s": float(stream.t_s[0]),
+            "vo_time_offset_s": 0.0,  # stamped at the images' times: sim.vo.time_offset_s is the emulator's
             "scale_truth": acc["sim3_scale_m_per_unit"], "T_WV_truth": acc["T_WV_sim3"],
             "scale_truth_source": "Sim(3) fit of the VO's first segment to the true camera positions"}
     return dataclasses.replace(ds, vo=stream, meta=meta), summary

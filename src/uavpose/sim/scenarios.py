@@ -146,6 +146,7 @@ def simulate(scenario: str = "paper-outdoor", seed: int = 0, config: SimConfig |
         "ground_z_m": ground_z_m,
         "gravity_m_s2": cfg.gravity_m_s2,
         "vo_start_s": float(t[vo_start]),
+        "vo_time_offset_s": float(cfg.vo.time_offset_s),  # t_d: a VO pose stamped t shows the body at t + t_d
         "phases": phases,
         "path_length_m": float(np.linalg.norm(np.diff(kin.p_W, axis=0), axis=1).sum()),
         "config": to_dict(cfg),
@@ -164,5 +165,6 @@ def simulate(scenario: str = "paper-outdoor", seed: int = 0, config: SimConfig |
 
 def sim_metadata(dataset: Dataset) -> dict:
     """The simulator's truth that the sensors do not carry (scale, T_WV, ground, phases)."""
-    keys = ("scenario", "seed", "scale_truth", "T_WV_truth", "ground_z_m", "vo_start_s", "phases", "path_length_m")
+    keys = ("scenario", "seed", "scale_truth", "T_WV_truth", "ground_z_m", "vo_start_s", "vo_time_offset_s", "phases",
+            "path_length_m")
     return {k: dataset.meta[k] for k in keys if k in dataset.meta}

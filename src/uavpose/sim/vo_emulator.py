@@ -212,7 +212,7 @@ def simulate_vo(kin: Kinematics, cfg: VoSimConfig, T_BC: np.ndarray, rng: np.ran
     p_meas = p_scaled + pos_drift + pos_track_V + pos_slow_V + np.einsum("nij,nj->ni", R_VC, pos_white_C)
 
     stream = VoStream(
-        t_s=kin.t_s,
+        t_s=kin.t_s - cfg.time_offset_s,  # the camera's clock (docs/design.md 3.9)
         p_VC=p_meas / cfg.scale_truth,
         q_VC=rots_to_quats_scipy(R_VC_meas),
         segment=np.zeros(n, dtype=int),
@@ -243,7 +243,7 @@ def vo_alone_rmse(dataset: Dataset) -> dict[str, float]:
     errors are wrapped differences of ZYX Euler angles of the body (as the paper's Table 2)."""
     t0, t1 = dataset.meta["phases"]["flight"]
     R_WB, p_WB = vo_body_poses_W(dataset)
-    t_vo = dataset.vo.t_s
+    t_vo = dataset.vo.t_s + float(dataset.meta.get("vo_time_offset_s", 0.0))  # the images' IMU times
     keep = (t_vo >= t0) & (t_vo <= t1)
     idx = np.searchsorted(dataset.truth.t_s, t_vo[keep])
     idx = np.clip(idx, 0, len(dataset.truth.t_s) - 1)

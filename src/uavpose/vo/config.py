@@ -42,6 +42,7 @@ class VoConfig:
     pnp_reprojection_px: float = 4.0  # RANSAC threshold of the PnP fallback [px]
     pnp_iterations: int = 100  # RANSAC iterations of the PnP fallback [-]
     max_lost_frames: int = 3  # consecutive lost frames tried against the old map before a new one [-]
+    max_frame_gap_s: float = 1.0  # a longer gap between frames ends the map: a new segment [s]
 
     # --- keyframes and mapping
     kf_track_ratio: float = 0.9  # new keyframe when tracked < ratio * reference keyframe's points [-]
@@ -62,4 +63,5 @@ class VoConfig:
     ba_iterations: int = 8  # LM iterations per local BA ("schur") [-]
     ba_max_nfev: int = 30  # function evaluations per local BA ("scipy") [-]
     ba_huber_px: float = 2.45  # Huber threshold, sqrt(5.991) pixel sigmas [px]
+    ba_max_points: int = 0  # bound on the points of one local BA, the most observed kept (0: no bound) [-]
     ba_every_keyframes: int = 1  # run local BA every n-th keyframe (0: never) [-]

@@ -111,29 +111,45 @@ def _refine(R: np.ndarray, t: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: np.
 def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio: float):
     """Pick the motion hypothesis with the most good points; refuse ambiguous or low-parallax ones.
 
-    Returns (selection or None, the hypotheses ranked, whether the refusal was for ambiguity)."""
+    Returns (selection or None, the hypotheses ranked, whether the refusal was for ambiguity).
+    Hypotheses that refine to the same motion as the best one are not a rival to it."""
     results = []
     for R, t in cands:
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
         results.append((int(good.sum()), tri, p, cosp, R, t))
     results.sort(key=lambda r: -r[0])
-    for i in range(min(2, len(results))):
+    for i in range(min(2 if len(cands) <= 4 else 3, len(results))):
         if results[i][0] < cfg.init_min_triangulated:
             continue
         R, t = _refine(results[i][4], results[i][5], K, x1, x2, inv_s2)
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
         results[i] = (int(good.sum()), tri, p, cosp, R, t)
     results.sort(key=lambda r: -r[0])
-    n_good, tri, p, cosp, R, t = results[0]
-    if n_good < max(cfg.init_min_triangulated, 0.9 * n_inliers) or tri.sum() < cfg.init_min_triangulated:
+    results = [results[0]] + [r for r in results[1:] if not _same_motion(r, results[0])]
+    sel = _accept(results[0], cfg, n_inliers)
+    if sel is None:
         return None, results, False
+    if len(results) > 1 and results[1][0] > clear_ratio * results[0][0]:
+        return None, results, True
+    return sel, results, False
+
+
+def _same_motion(a, b, rot_deg: float = 0.5, dir_deg: float = 5.0) -> bool:
+    cos_t = float(np.clip(np.dot(a[5], b[5]) / max(np.linalg.norm(a[5]) * np.linalg.norm(b[5]), 1e-12), -1, 1))
+    return rotation_angle_deg(a[4], b[4]) < rot_deg and np.degrees(np.arccos(cos_t)) < dir_deg
+
+
+def _accept(result, cfg: VoConfig, n_inliers: int):
+    """ORB-SLAM's rule on one hypothesis: enough good points (and 90 % of the model's inliers),
+    enough triangulated, and the 50th largest parallax at least ``init_min_parallax_deg``."""
+    n_good, tri, p, cosp, R, t = result
+    if n_good < max(cfg.init_min_triangulated, 0.9 * n_inliers) or tri.sum() < cfg.init_min_triangulated:
+        return None
     par = np.degrees(np.arccos(np.clip(np.sort(cosp[tri]), -1.0, 1.0)))  # descending parallax
     par_deg = float(par[min(50, len(par) - 1)])
     if par_deg < cfg.init_min_parallax_deg:
-        return None, results, False
-    if len(results) > 1 and results[1][0] > clear_ratio * n_good:
-        return None, results, True
-    return (R, t, tri, p, par_deg), results, False
+        return None
+    return R, t, tri, p, par_deg
 
 
 def _agrees_with_one(R: np.ndarray, t: np.ndarray, pair: list, rot_deg: float = 0.5, dir_deg: float = 5.0) -> bool:
@@ -145,10 +161,21 @@ def _agrees_with_one(R: np.ndarray, t: np.ndarray, pair: list, rot_deg: float = 
     return sum(close) == 1
 
 
-def two_view(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig,
-             rng_seed: int = 0) -> tuple[TwoViewResult | None, int]:
+def derotated_flow(K: np.ndarray, R21: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Pixel distance of x2 from x1 moved by the rotation R21 alone (the flow a translation made)."""
+    h = np.column_stack([x1, np.ones(len(x1))]) @ (K @ R21 @ np.linalg.inv(K)).T
+    return np.linalg.norm(h[:, :2] / h[:, 2:3] - x2, axis=1)
+
+
+def two_view(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, rng_seed: int = 0,
+             R21_prior: np.ndarray | None = None) -> tuple[TwoViewResult | None, int]:
     """Try to start a map from reference view f1 and current view f2 (ideal pixels).
 
+    ``R21_prior``: the gyro's rotation of view 1 into view 2 (``R_C2C1``), or None. With it the
+    "still" test is on the derotated flow (a rotation alone is still for a map: no parallax), a
+    hypothesis (the prior's rotation, the translation of the epipolar constraint under it) joins
+    the fundamental matrix's, and it breaks the tie between a homography's two motions; the motion
+    is then refined and judged on the images alone (the prior is never in a cost).
     Returns (result or None, number of two-view matches); few matches tell the caller to replace
     the reference view (ORB-SLAM restarts its initializer below 100)."""
     if len(f1) < cfg.init_min_features or len(f2) < cfg.init_min_features:
@@ -160,14 +187,38 @@ def two_view(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig,
     near = flow <= cfg.init_max_disparity_px
     i1, i2, flow = i1[near], i2[near], flow[near]
     n_matches = len(i1)
+    if R21_prior is not None and n_matches:
+        flow = derotated_flow(K, R21_prior, f1.xy[i1], f2.xy[i2])
     if n_matches < cfg.init_min_matches or np.median(flow) < cfg.init_min_median_flow_px:
         return None, n_matches
-    res = _two_view_model(f1, f2, K, cfg, i1, i2, rng_seed)
+    res = _two_view_model(f1, f2, K, cfg, i1, i2, rng_seed, R21_prior)
     return res, n_matches
 
 
+def _prior_hypotheses(R21: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> list:
+    """(R21, +-t): t the least-squares null vector of the epipolar constraint under the rotation
+    R21, t . (R21 x1 x x2) = 0 over normalised rays (the seed of a motion hypothesis)."""
+    Kinv = np.linalg.inv(K)
+    r1 = np.column_stack([x1, np.ones(len(x1))]) @ (R21 @ Kinv).T
+    r2 = np.column_stack([x2, np.ones(len(x2))]) @ Kinv.T
+    A = np.cross(r1, r2)
+    A /= np.maximum(np.linalg.norm(A, axis=1, keepdims=True), 1e-12)
+    if len(A) < 8:
+        return []
+    t = np.linalg.svd(A)[2][-1]
+    return [(R21.copy(), t), (R21.copy(), -t)]
+
+
+def _closest_to_prior(ranked: list, R21: np.ndarray, margin_deg: float = 0.3):
+    """Of the two best-ranked hypotheses, the one whose rotation is clearly nearer the prior."""
+    d = [rotation_angle_deg(r[4], R21) for r in ranked[:2]]
+    if len(d) < 2 or abs(d[0] - d[1]) < margin_deg:
+        return None
+    return ranked[int(np.argmin(d))]
+
+
 def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1: np.ndarray, i2: np.ndarray,
-                    rng_seed: int) -> TwoViewResult | None:
+                    rng_seed: int, R21: np.ndarray | None = None) -> TwoViewResult | None:
     import cv2  # in the function: OpenCV loads only when the VO runs
     x1, x2 = f1.xy[i1], f2.xy[i2]
     s2 = (cfg.pixel_sigma * cfg.scale_factor ** f2.octave[i2]) ** 2
@@ -186,6 +237,8 @@ def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1
     E = K.T @ F @ K
     R1, R2, t = cv2.decomposeEssentialMat(E)
     cands_f = [(R1, t.ravel()), (R1, -t.ravel()), (R2, t.ravel()), (R2, -t.ravel())]
+    if R21 is not None:
+        cands_f += _prior_hypotheses(R21, K, x1[okf], x2[okf])
     if r_h > cfg.init_rh_threshold:
         model, ok = "H", okh
         n, Rs, ts, _ = cv2.decomposeHomographyMat(H, K)
@@ -197,6 +250,8 @@ def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1
             sel_f, _, _ = _select(cands_f, K, x1[okf], x2[okf], inv_s2[okf], cfg, int(okf.sum()), 0.7)
             if sel_f is not None and _agrees_with_one(sel_f[0], sel_f[1], ranked[:2]):
                 model, ok, sel = "F", okf, sel_f
+            elif R21 is not None and (best := _closest_to_prior(ranked, R21)) is not None:
+                sel = _accept(best, cfg, int(ok.sum()))
     else:
         model, ok = "F", okf
         sel, _, _ = _select(cands_f, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.7)

@@ -109,14 +109,18 @@ def cull_recent_points(m: Map, kf: Keyframe, cfg: VoConfig) -> int:
 
 
 def local_ba(m: Map, K: np.ndarray, cfg: VoConfig) -> int:
-    """Optimise the newest ``ba_window`` keyframes and their points; keyframes outside the window that
-    see those points are fixed (the oldest window keyframe too when there is none). Observations
-    with chi2 > 5.991 afterwards are removed. Returns the number of removed observations."""
+    """Optimise the newest ``ba_window`` keyframes and their points (at most ``ba_max_points``, the
+    most observed); keyframes outside the window that see those points are fixed (the oldest window
+    keyframe too when there is none). Observations with chi2 > 5.991 afterwards are removed.
+    Returns the number of removed observations."""
     kfs = m.keyframe_list()
     window = kfs[-cfg.ba_window:]
     pts = np.unique(np.concatenate([k.observed()[1] for k in window]))
     if len(pts) < 10:
         return 0
+    if 0 < cfg.ba_max_points < len(pts):  # bounded work: the best-observed points, then the newest
+        order = np.lexsort((-m.last_seen[pts], -m.n_obs[pts]))
+        pts = np.sort(pts[order[: cfg.ba_max_points]])
     in_win = {k.id for k in window}
     outside = [k for k in kfs if k.id not in in_win and np.isin(k.observed()[1], pts).any()]
     cams = outside + window

@@ -20,6 +20,7 @@ from ..geometry import rot_to_quat
 from ..io.atomic import atomic_write_text
 from ..io.output_folder import check_output_path, output_folder
 from .config import VoConfig
+from .gyro import GyroPrior
 from .tracking import TrackingState, VisualOdometry
 
 log = logging.getLogger(__name__)
@@ -29,9 +30,10 @@ _IMAGE_EXT = (".png", ".jpg", ".jpeg", ".pgm", ".bmp", ".tif", ".tiff")
 
 
 def run_vo(images: Iterable[tuple[float, np.ndarray]], camera: CameraModel,
-           config: VoConfig | None = None) -> tuple[VoStream, dict]:
-    """Track every image; returns (VoStream of the tracked frames, summary dict)."""
-    vo = VisualOdometry(camera, config)
+           config: VoConfig | None = None, gyro: GyroPrior | None = None) -> tuple[VoStream, dict]:
+    """Track every image; returns (VoStream of the tracked frames, summary dict).
+    ``gyro``: the rotation prior of :mod:`uavpose.vo.gyro` (on the images' clock), or None."""
+    vo = VisualOdometry(camera, config, gyro)
     t_s, p, q, seg = [], [], [], []
     counts = {s.name: 0 for s in TrackingState}
     stage_ms: dict[str, list[float]] = {s: [] for s in STAGES}
@@ -63,6 +65,8 @@ def run_vo(images: Iterable[tuple[float, np.ndarray]], camera: CameraModel,
         "ms_per_frame_median": {s: float(np.median(v)) if v else 0.0 for s, v in stage_ms.items()},
         "ms_total_mean": float(np.mean(total_ms)) if total_ms else 0.0,
         "ms_total_median": float(np.median(total_ms)) if total_ms else 0.0,
+        "ms_total_p95": float(np.percentile(total_ms, 95)) if total_ms else 0.0,
+        "gyro_prior": gyro is not None,
     }
     return stream, summary
 
@@ -182,6 +186,22 @@ def image_frames(files: list[Path], t_ns: np.ndarray, skipped: dict[str, list[st
         yield (t - int(t_ns[0])) * 1e-9, img
 
 
+def _asl_gyro(cam0: Path | None, t0_ns: int) -> GyroPrior | None:
+    """The rotation prior from the recording's ``imu0`` beside ``cam0`` (its ``T_BS`` extrinsics),
+    on the clock of the first frame; None without one or when it cannot be read."""
+    if cam0 is None or not (cam0.parent / "imu0" / "data.csv").is_file():
+        return None
+    from ..io.asl import read_asl
+    try:
+        ds = read_asl(cam0.parent, images=False)
+    except InputError as e:
+        log.warning("%s: no gyro prior for the VO (%s)", cam0.parent, e)
+        return None
+    if len(ds.imu) < 2:
+        return None
+    return GyroPrior(ds.imu.t_s + (ds.t0_ns - t0_ns) * 1e-9, ds.imu.gyro_rad_s, ds.calib.T_BC)
+
+
 def tum_lines(stream: VoStream, t0_ns: int) -> str:
     """TUM text ``t x y z qx qy qz qw`` with t in absolute seconds (9 decimals)."""
     from ..io.trajectory import format_seconds
@@ -225,7 +245,8 @@ def run_vo_folder(input_path: str | Path, out_dir: str | Path, camera: CameraMod
         raise InputError(f"{files[0]}: cannot decode image")
     cam = _resolve_camera(cam0, folder, camera, intrinsics, (first.shape[1], first.shape[0]))
     skipped: dict[str, list[str]] = {}
-    stream, summary = run_vo(image_frames(files, t_ns, skipped), cam, config)
+    gyro = _asl_gyro(cam0, int(t_ns[0])) if camera is None and intrinsics is None else None
+    stream, summary = run_vo(image_frames(files, t_ns, skipped), cam, config, gyro)
     if skipped:
         n = sum(len(v) for v in skipped.values())
         log.warning("%s: %d of %d frames skipped: %s", folder, n, len(files),

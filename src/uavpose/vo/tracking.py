@@ -11,6 +11,7 @@ Poses are returned as T_VC (camera in V = the segment's first keyframe, VO units
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -24,10 +25,13 @@ from . import mapping
 from .camera import Camera
 from .config import VoConfig
 from .features import Features, OrbExtractor
-from .geom import optimize_pose, transform
+from .geom import camera_centre, optimize_pose, transform
+from .gyro import GyroPrior
 from .init import two_view
 from .map import Map
 from .matching import match_ratio, search_by_projection
+
+log = logging.getLogger(__name__)
 
 
 class TrackingState(IntEnum):
@@ -72,7 +76,8 @@ def _ideal_bounds(cam: Camera) -> tuple[float, float, float, float]:
 class VisualOdometry:
     """Monocular VO over a stream of grey images. See the module docstring."""
 
-    def __init__(self, camera: CameraModel | Camera, config: VoConfig | None = None) -> None:
+    def __init__(self, camera: CameraModel | Camera, config: VoConfig | None = None,
+                 gyro: GyroPrior | None = None) -> None:
         self.cam = camera if isinstance(camera, Camera) else Camera.from_model(camera)
         self.cfg = config or VoConfig()
         self.K = self.cam.K
@@ -81,8 +86,11 @@ class VisualOdometry:
         self.map: Map | None = None
         self.segment = -1
         self.frame_index = -1
-        self._ref: tuple[Features, int] | None = None
+        self.gyro = gyro  # rotation prior: search and optimisation starts only (module gyro)
+        self._ref: tuple[Features, int, float] | None = None
         self._T_last: np.ndarray | None = None
+        self._t_last = 0.0  # time of the last tracked pose [s]
+        self._t_prev_frame: float | None = None  # time of the previous frame, tracked or not [s]
         self._velocity: np.ndarray | None = None
         self._history: list[tuple[int, np.ndarray]] = []  # (frame index, T_CW) of the last tracked frames
         self._lost = 0
@@ -97,9 +105,22 @@ class VisualOdometry:
         return TrackingState.LOST if self._lost else TrackingState.OK
 
     def process(self, t_s: float, image: np.ndarray) -> VoFrameResult:
-        """Track one grey image (uint8 H x W) taken at ``t_s``."""
+        """Track one grey image (uint8 H x W) taken at ``t_s``.
+
+        A frame of another size than the camera's is not used; it, and a gap of more than
+        ``max_frame_gap_s`` since the previous frame, ends the map: a warning names the frame and
+        the next map is a new segment (re-initialised with the same rules)."""
         self.frame_index += 1
         timings: dict[str, float] = {}
+        problem, usable = self._input_problem(t_s, image)
+        self._t_prev_frame = t_s
+        if problem is not None:
+            log.warning("VO frame %d at %.3f s: %s; the map is dropped, a new segment starts", self.frame_index, t_s,
+                        problem)
+            self._drop_map()
+            if not usable:
+                return VoFrameResult(t_s, self.frame_index, TrackingState.NOT_INITIALIZED, None, self.segment, 0, 0.0,
+                                     timings_ms=timings)
         t0 = time.perf_counter()
         feats = self.extractor.extract(image)
         timings["extract"] = (time.perf_counter() - t0) * 1e3
@@ -107,20 +128,39 @@ class VisualOdometry:
             return self._initialize(t_s, feats, timings)
         return self._track(t_s, feats, timings)
 
+    def _input_problem(self, t_s: float, image: np.ndarray) -> tuple[str | None, bool]:
+        """What ends the map (None: nothing) and whether the frame itself can still start a new one."""
+        shape = np.shape(image)
+        if len(shape) != 2 or shape != (self.cam.height, self.cam.width):
+            size = f"{shape[1]}x{shape[0]}" if len(shape) >= 2 else str(shape)
+            return f"{size} px, not the camera's {self.cam.width}x{self.cam.height} (frame not used)", False
+        gap = t_s - self._t_prev_frame if self._t_prev_frame is not None else 0.0
+        if (self.map is not None or self._ref is not None) and gap > self.cfg.max_frame_gap_s:
+            return f"{gap:.2f} s since the previous frame (more than max_frame_gap_s {self.cfg.max_frame_gap_s} s)", True
+        return None, True
+
+    def _drop_map(self) -> None:
+        self.map = None
+        self._ref = None
+        self._lost = 0
+        self._velocity = None
+        self._history = []
+
     # ------------------------------------------------------------------ initialization
     def _initialize(self, t_s: float, feats: Features, timings: dict) -> VoFrameResult:
         cfg = self.cfg
         t0 = time.perf_counter()
         ok = False
         if self._ref is None or len(self._ref[0]) < cfg.init_min_features:
-            self._ref = (feats, self.frame_index) if len(feats) >= cfg.init_min_features else None
+            self._ref = (feats, self.frame_index, t_s) if len(feats) >= cfg.init_min_features else None
         else:
-            res, n_matches = two_view(self._ref[0], feats, self.K, cfg, rng_seed=self.frame_index)
+            R21 = self._gyro_R21(self._ref[2], t_s)
+            res, n_matches = two_view(self._ref[0], feats, self.K, cfg, rng_seed=self.frame_index, R21_prior=R21)
             if res is not None:
                 ok = self._create_map(t_s, feats, res)
             if not ok and (n_matches < cfg.init_min_matches or
                            self.frame_index - self._ref[1] > cfg.init_max_reference_age):
-                self._ref = (feats, self.frame_index)
+                self._ref = (feats, self.frame_index, t_s)
         timings["init"] = (time.perf_counter() - t0) * 1e3
         if not ok:
             return VoFrameResult(t_s, self.frame_index, TrackingState.NOT_INITIALIZED, None, self.segment, 0, 0.0,
@@ -131,7 +171,7 @@ class VisualOdometry:
 
     def _create_map(self, t_s: float, feats: Features, res) -> bool:
         cfg = self.cfg
-        ref_feats, ref_index = self._ref
+        ref_feats, ref_index, _ = self._ref
         m = Map()
         n1 = np.full(len(ref_feats), -1)
         n2 = np.full(len(feats), -1)
@@ -154,6 +194,7 @@ class VisualOdometry:
         self.map = m
         self.segment += 1
         self._T_last = kf1.T_CW.copy()
+        self._t_last = t_s
         self._velocity = _scaled_motion(kf1.T_CW, 1.0 / max(self.frame_index - ref_index, 1))
         self._history = [(self.frame_index, kf1.T_CW.copy())]
         self._lost = 0
@@ -205,7 +246,7 @@ class VisualOdometry:
     def _track(self, t_s: float, feats: Features, timings: dict) -> VoFrameResult:
         m, cfg = self.map, self.cfg
         t0 = time.perf_counter()
-        T_pred = self._velocity @ self._T_last if self._velocity is not None else self._T_last.copy()
+        T_pred = self._predict(t_s)
         ids = m.alive_ids()
         tree = cKDTree(feats.xy) if len(feats) else None
         n_in, n_match, q, k, inl, vis = 0, 0, np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool), None
@@ -217,7 +258,7 @@ class VisualOdometry:
             timings["track"] = (time.perf_counter() - t0) * 1e3
             t1 = time.perf_counter()
             if inl.sum() < cfg.min_tracked:
-                T_pnp = self._pnp(self._T_last, ids, feats)
+                T_pnp = self._pnp(T_pred, ids, feats)
                 if T_pnp is not None:
                     T = T_pnp
                     inl = np.zeros(len(q), bool)  # the refinement below replaces the failed search
@@ -239,9 +280,31 @@ class VisualOdometry:
             T = self._insert_keyframe(t_s, T, feats, mp_ids, timings)
         self._velocity = self._update_velocity(T)
         self._T_last = T
+        self._t_last = t_s
         self._lost = 0
         return VoFrameResult(t_s, self.frame_index, TrackingState.OK, pose_inv(T), self.segment, n_in,
                              n_in / max(n_match, 1), is_kf, timings)
+
+    def _gyro_R21(self, t1_s: float, t2_s: float) -> np.ndarray | None:
+        """The gyro's ``R_C2C1`` (view 1 at ``t1_s`` into view 2's frame), None without a gyro."""
+        g = self.gyro
+        if g is None or not (g.covers(t1_s) and g.covers(t2_s)):
+            return None
+        return g.rotation(t1_s, t2_s).T
+
+    def _predict(self, t_s: float) -> np.ndarray:
+        """The pose the search starts from: the constant-velocity model; with a gyro its rotation
+        is the gyro's since the last tracked frame and the camera centre moves on at the averaged
+        velocity (a prediction only: the pose is then optimised on the images alone)."""
+        T_cv = self._velocity @ self._T_last if self._velocity is not None else self._T_last.copy()
+        R21 = self._gyro_R21(self._t_last, t_s)
+        if R21 is None:
+            return T_cv
+        c_pred = camera_centre(T_cv)  # without a velocity T_cv is T_last
+        T = np.eye(4)
+        T[:3, :3] = R21 @ self._T_last[:3, :3]
+        T[:3, 3] = -T[:3, :3] @ c_pred
+        return T
 
     def _update_velocity(self, T: np.ndarray) -> np.ndarray | None:
         """Per-frame motion averaged over the last ``velocity_frames`` frames.
@@ -263,9 +326,7 @@ class VisualOdometry:
         self._velocity = None
         self._history = []
         if self._lost > self.cfg.max_lost_frames:
-            self.map = None
-            self._ref = None
-            self._lost = 0
+            self._drop_map()
         return VoFrameResult(t_s, self.frame_index, TrackingState.LOST, None, self.segment, 0, 0.0, timings_ms=timings)
 
     # ------------------------------------------------------------------ keyframes
