@@ -21,6 +21,7 @@ COSTLY = {
     "takeoff_vo",  # tests/sim/test_frontend_loop.py: the front end over 100 rendered frames
     "compared",  # tests/app/test_px4_reference_data.py: a PX4 log run and its reference exported
     "report_html",  # tests/eval/test_report_browser.py: a run folder and its report drawn
+    "finished_demo",  # tests/test_cli_output_safety.py: a complete demo folder, the earlier result
 }
 
 

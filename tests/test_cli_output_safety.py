@@ -5,6 +5,7 @@ and a demo stopped by a signal part-way."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -100,13 +101,24 @@ def test_the_output_under_a_file_is_refused_before_any_work(rec, tmp_path, capsy
         assert f"{tmp_path / 'f'} is a file" in msg
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
-def test_a_demo_stopped_part_way_leaves_the_old_folder_whole(tmp_path, sig):
-    out = tmp_path / "demo"
+@pytest.fixture(scope="module")
+def finished_demo(tmp_path_factory) -> Path:
+    """One complete demo folder, which each signal case copies as its earlier result."""
+    out = tmp_path_factory.mktemp("finished") / "demo"
     exe = [sys.executable, "-m", "uavpose.cli", "demo", "--out", str(out)]
     assert subprocess.run(exe, capture_output=True, timeout=600).returncode == 0
     (out / "from-the-old-run.txt").write_text("the new run, complete, has no such file")  # the demo is deterministic
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_a_demo_stopped_part_way_leaves_the_old_folder_whole(finished_demo, tmp_path, sig):
+    """Stopped once its new files are being written: the old folder is as it was. After the
+    hardest stop (SIGKILL, which leaves the temporary folder behind) a new run replaces it whole."""
+    out = tmp_path / "demo"
+    shutil.copytree(finished_demo, out)
+    exe = [sys.executable, "-m", "uavpose.cli", "demo", "--out", str(out)]
     before = _snapshot(out)
     proc = subprocess.Popen(exe + ["--overwrite"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -124,6 +136,7 @@ def test_a_demo_stopped_part_way_leaves_the_old_folder_whole(tmp_path, sig):
     assert _snapshot(out) == before
     if sig != signal.SIGKILL:
         assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+        return
     assert subprocess.run(exe + ["--overwrite"], capture_output=True, timeout=600).returncode == 0
     assert not (out / "from-the-old-run.txt").exists()  # replaced whole by the complete new run
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
