@@ -102,7 +102,9 @@ def takeoff_vo(short):
 
 GYRO_INIT_REGRESSION = ("issue 15, unmet: the gyro prior's two-view hypothesis (uavpose.vo.init), which "
                         "test_takeoff_scale_holds_on_seeds_that_failed needs (seed 3: +213 % without it, "
-                        "+1.7 % with it), starts seed 0's map at 6.44 s instead of 6.68 s, and worse")
+                        "+1.7 % with it), starts seed 0's map at 6.44 s (2.96 deg of parallax) instead of "
+                        "6.68 s, and worse; the bound is beyond the front end on other seeds too (validation "
+                        "seeds 1 / 2: 1.9 % / 4.0 %, 1.3 / 2.7 deg, the gyro's hypothesis not involved)")
 
 
 @pytest.mark.slow

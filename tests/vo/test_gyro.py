@@ -12,7 +12,8 @@ from uavpose.sim.frontend_loop import camera_poses
 from uavpose.sim.scenarios import simulate
 from uavpose.vo.camera import Camera
 from uavpose.vo.gyro import GyroPrior
-from uavpose.vo.init import derotated_flow, two_view
+from uavpose.vo.geom import project_K
+from uavpose.vo.init import derotated_flow, select_motion, two_view
 
 from uavpose.sim.render import default_camera
 from uavpose.vo.config import VoConfig
@@ -98,6 +99,28 @@ def test_prior_does_not_change_a_good_initialization():
     res, _ = two_view(f0, f1, Camera.from_model(CAM).K, CFG, R21_prior=T21[:3, :3])
     assert res is not None
     assert rotation_angle_deg(res.T21[:3, :3], T21[:3, :3]) < 0.5
+
+
+def test_a_motion_only_the_gyro_gives_needs_more_parallax():
+    """The initializer's rule (docs/design.md 13.2): a motion that none of the essential matrix's
+    hypotheses gives, only the gyro's, must show init_prior_min_parallax_deg (2 deg) of parallax, not
+    ORB-SLAM's 1 deg; the same motion among the images' own hypotheses needs only the 1 deg."""
+    rng = np.random.default_rng(4)
+    K = Camera.from_model(CAM).K
+    p1 = np.column_stack([rng.uniform(-2, 2, 300), rng.uniform(-1.5, 1.5, 300), rng.uniform(8, 10, 300)])
+    R = rpy_to_rot(np.radians([0.5, -1.0, 0.3]))
+    t = np.array([0.25, 0.02, 0.0])  # 1.4-1.8 deg of parallax at 8-10 m
+    x1, x2 = project_K(K, p1), project_K(K, p1 @ R.T + t)
+    w, tn = np.ones(len(x1)), t / np.linalg.norm(t)
+    own, _, _ = select_motion([(R, tn)], K, x1, x2, w, CFG, len(x1), 0.7, n_own=1)
+    assert own is not None and 1.0 < own[4] < 2.0
+    assert select_motion([(R, tn)], K, x1, x2, w, CFG, len(x1), 0.7, n_own=0)[0] is None
+    lax = dataclasses.replace(CFG, init_prior_min_parallax_deg=1.0)
+    assert select_motion([(R, tn)], K, x1, x2, w, lax, len(x1), 0.7, n_own=0)[0] is not None
+    # an own hypothesis that is the same motion as the gyro's (0.2 deg apart): the 1 deg rule
+    near = R @ so3_exp(np.radians([0.2, 0.0, 0.0]))
+    assert select_motion([(R, -tn), (near, tn), (R, tn)], K, x1, x2, w, CFG, len(x1), 0.7, n_own=2)[0] is not None
+    assert select_motion([(R, -tn), (R, tn)], K, x1, x2, w, CFG, len(x1), 0.7, n_own=1)[0] is None
 
 
 def _vo_from_truth(ds, idx, noise_deg, rng):

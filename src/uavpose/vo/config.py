@@ -25,6 +25,7 @@ class VoConfig:
     init_max_disparity_px: float = 150.0  # a two-view match moving further is refused [px]
     init_rh_threshold: float = 0.45  # R_H = S_H/(S_H+S_F) above this -> homography [-]
     init_min_parallax_deg: float = 1.0  # median-ish parallax of the triangulated points [deg]
+    init_prior_min_parallax_deg: float = 2.0  # the same, when only the gyro's hypothesis gives the motion [deg]
     init_min_triangulated: int = 50  # good points needed for the chosen motion [-]
     init_max_reference_age: int = 30  # frames before the reference frame is replaced [-]
     init_min_median_flow_px: float = 2.0  # below this the two views are "still", not tried [px]

@@ -108,25 +108,33 @@ def _refine(R: np.ndarray, t: np.ndarray, K: np.ndarray, x1: np.ndarray, x2: np.
     return T[1, :3, :3], t_new / norm
 
 
-def _select(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio: float):
-    """Pick the motion hypothesis with the most good points; refuse ambiguous or low-parallax ones.
+def select_motion(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear_ratio: float,
+                  n_own: int | None = None):
+    """Pick the motion hypothesis (R, unit t) of ``cands`` with the most good points among the ideal
+    pixels x1, x2 (weights ``inv_s2``); refuse ambiguous or low-parallax ones.
 
     Returns (selection or None, the hypotheses ranked, whether the refusal was for ambiguity).
-    Hypotheses that refine to the same motion as the best one are not a rival to it."""
+    Hypotheses that refine to the same motion as the best one are not a rival to it. The first
+    ``n_own`` hypotheses are the images' own (all when None); a best one from the others (the gyro's)
+    needs ``init_prior_min_parallax_deg``."""
+    n_own = len(cands) if n_own is None else n_own
     results = []
-    for R, t in cands:
+    for k, (R, t) in enumerate(cands):
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
-        results.append((int(good.sum()), tri, p, cosp, R, t))
+        results.append((int(good.sum()), tri, p, cosp, R, t, k < n_own))
     results.sort(key=lambda r: -r[0])
     for i in range(min(2 if len(cands) <= 4 else 3, len(results))):
         if results[i][0] < cfg.init_min_triangulated:
             continue
         R, t = _refine(results[i][4], results[i][5], K, x1, x2, inv_s2)
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
-        results[i] = (int(good.sum()), tri, p, cosp, R, t)
+        results[i] = (int(good.sum()), tri, p, cosp, R, t, results[i][6])
     results.sort(key=lambda r: -r[0])
-    results = [results[0]] + [r for r in results[1:] if not _same_motion(r, results[0])]
-    sel = _accept(results[0], cfg, n_inliers)
+    best = results[0]
+    rivals = [r for r in results[1:] if not _same_motion(r, best)]
+    own = best[6] or any(r[6] for r in results[1:] if _same_motion(r, best))
+    results = [best] + rivals
+    sel = _accept(best, cfg, n_inliers, None if own else cfg.init_prior_min_parallax_deg)
     if sel is None:
         return None, results, False
     if len(results) > 1 and results[1][0] > clear_ratio * results[0][0]:
@@ -139,15 +147,16 @@ def _same_motion(a, b, rot_deg: float = 0.5, dir_deg: float = 5.0) -> bool:
     return rotation_angle_deg(a[4], b[4]) < rot_deg and np.degrees(np.arccos(cos_t)) < dir_deg
 
 
-def _accept(result, cfg: VoConfig, n_inliers: int):
+def _accept(result, cfg: VoConfig, n_inliers: int, min_parallax_deg: float | None = None):
     """ORB-SLAM's rule on one hypothesis: enough good points (and 90 % of the model's inliers),
-    enough triangulated, and the 50th largest parallax at least ``init_min_parallax_deg``."""
-    n_good, tri, p, cosp, R, t = result
+    enough triangulated, and the 50th largest parallax at least ``min_parallax_deg`` (None:
+    ``init_min_parallax_deg``)."""
+    n_good, tri, p, cosp, R, t = result[:6]
     if n_good < max(cfg.init_min_triangulated, 0.9 * n_inliers) or tri.sum() < cfg.init_min_triangulated:
         return None
     par = np.degrees(np.arccos(np.clip(np.sort(cosp[tri]), -1.0, 1.0)))  # descending parallax
     par_deg = float(par[min(50, len(par) - 1)])
-    if par_deg < cfg.init_min_parallax_deg:
+    if par_deg < (cfg.init_min_parallax_deg if min_parallax_deg is None else min_parallax_deg):
         return None
     return R, t, tri, p, par_deg
 
@@ -237,24 +246,25 @@ def _two_view_model(f1: Features, f2: Features, K: np.ndarray, cfg: VoConfig, i1
     E = K.T @ F @ K
     R1, R2, t = cv2.decomposeEssentialMat(E)
     cands_f = [(R1, t.ravel()), (R1, -t.ravel()), (R2, t.ravel()), (R2, -t.ravel())]
+    n_own = len(cands_f)  # the essential matrix's four; the gyro's two follow
     if R21 is not None:
         cands_f += _prior_hypotheses(R21, K, x1[okf], x2[okf])
     if r_h > cfg.init_rh_threshold:
         model, ok = "H", okh
         n, Rs, ts, _ = cv2.decomposeHomographyMat(H, K)
         cands = [(Rs[k], ts[k].ravel() / max(np.linalg.norm(ts[k]), 1e-12)) for k in range(n)]
-        sel, ranked, ambiguous = _select(cands, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.75)
+        sel, ranked, ambiguous = select_motion(cands, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.75)
         if sel is None and ambiguous:
             # A plane seen from two views has two valid motions. ORB-SLAM waits; with some 3-D structure
             # the fundamental matrix picks one: accept its motion only when it is one of the two.
-            sel_f, _, _ = _select(cands_f, K, x1[okf], x2[okf], inv_s2[okf], cfg, int(okf.sum()), 0.7)
+            sel_f, _, _ = select_motion(cands_f, K, x1[okf], x2[okf], inv_s2[okf], cfg, int(okf.sum()), 0.7, n_own)
             if sel_f is not None and _agrees_with_one(sel_f[0], sel_f[1], ranked[:2]):
                 model, ok, sel = "F", okf, sel_f
             elif R21 is not None and (best := _closest_to_prior(ranked, R21)) is not None:
                 sel = _accept(best, cfg, int(ok.sum()))
     else:
         model, ok = "F", okf
-        sel, _, _ = _select(cands_f, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.7)
+        sel, _, _ = select_motion(cands_f, K, x1[ok], x2[ok], inv_s2[ok], cfg, int(ok.sum()), 0.7, n_own)
     if sel is None:
         return None
     R, t, keep, p, par_deg = sel
