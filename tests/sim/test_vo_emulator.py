@@ -265,3 +265,16 @@ def test_time_offset_shifts_the_stamps_only(paper0_clean):
     assert d.meta["vo_time_offset_s"] == 0.04 and paper0_clean.meta["vo_time_offset_s"] == 0.0
     assert max(vo_alone_rmse(d).values()) < 1e-9
     assert default_config("paper-outdoor").vo.time_offset_s == 0.0
+
+
+@pytest.mark.parametrize("r", [0.3, 0.99, 0.9995])
+def test_second_order_filter_is_lfilter_bit_for_bit(r):
+    """The slow error's recursion without scipy.signal: the same bytes as lfilter (the oracle), so
+    every simulated flight is what it was."""
+    from scipy.signal import lfilter
+
+    from uavpose.sim.vo_emulator import second_order_filter
+
+    w = np.random.default_rng(5).standard_normal((2000, 3))
+    w[0] = 0.0
+    assert np.array_equal(second_order_filter(0.7, r, w), lfilter([0.7], [1.0, -2.0 * r, r * r], w, axis=0))

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv  # chi2.ppf's own formula; importing scipy.stats takes 0.8 s
 
 from . import kernel as eskf_kernel
 from . import update as kf_update
@@ -282,7 +282,7 @@ class Eskf:
 
     def gate(self, dof: int) -> float:
         if dof not in self._gate_cache:
-            self._gate_cache[dof] = float(chi2.ppf(self.gate_probability, dof))
+            self._gate_cache[dof] = float(2.0 * gammaincinv(dof / 2.0, self.gate_probability))
         return self._gate_cache[dof]
 
     def _checked(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
 from ..dataset import Dataset, VoStream
@@ -53,6 +52,19 @@ def _path_grid(p: np.ndarray, length_m: float) -> tuple[np.ndarray, float, float
     return s, step, r, math.sqrt((1.0 - r * r) ** 3 / (1.0 + r * r))
 
 
+def second_order_filter(b: float, r: float, w: np.ndarray) -> np.ndarray:
+    """``scipy.signal.lfilter([b], [1, -2 r, r^2], w, axis=0)`` with its arithmetic (transposed
+    direct form II), without importing scipy.signal (0.6 s): y[k] = b w[k] + (2 r y[k-1] - r^2 y[k-2])."""
+    y = np.empty_like(w, dtype=float)
+    z0, z1 = np.zeros(w.shape[1:]), np.zeros(w.shape[1:])
+    a1, a2 = -2.0 * r, r * r
+    for k in range(len(w)):
+        y[k] = b * w[k] + z0
+        z0 = (0.0 * w[k] - a1 * y[k]) + z1
+        z1 = 0.0 * w[k] - a2 * y[k]
+    return y
+
+
 def slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng: np.random.Generator,
                          R_VC: np.ndarray | None = None) -> np.ndarray:
     """The slow error at each pose of the path ``p`` (N, 3): a second-order Gauss-Markov process
@@ -77,7 +89,7 @@ def slow_error_over_path(p: np.ndarray, sigma: np.ndarray, length_m: float, rng:
         near = np.clip(np.searchsorted(s, s_grid), 0, n - 1)
         w = np.einsum("nij,nj->ni", R_VC[near], w)
     w[0] = 0.0
-    grid = lfilter([b], [1.0, -2.0 * r, r * r], w, axis=0)
+    grid = second_order_filter(b, r, w)
     return np.column_stack([np.interp(s, s_grid, grid[:, j]) for j in range(grid.shape[1])])
 
 
