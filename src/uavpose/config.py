@@ -125,7 +125,8 @@ class ScaleConfig:
     # True: later climbs within the sonar's reach re-estimate lambda (T_WV moves with it); False:
     # lambda is the take-off's (the paper). The refit helps a VO whose error over a climb is
     # centimetres and hurts one with a metre-level slow error (evidence: docs/design.md 11.12).
-    # vision.vo_error_model "markov" refines lambda in the filter instead.
+    # Only with vision.scale_mode "takeoff": in "state" (the default) and with vision.vo_error_model
+    # "markov" the filter refines lambda itself and this is not used.
     reestimate_in_flight: bool = True
     # vision.scale_mode "state": lambda becomes a filter state once prior_min_pairs pairs give a
     # WLS with sigma/lambda <= prior_max_rel_sigma; its prior sigma is that sigma times
