@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from uavpose.align import StaticWindow
 from uavpose.app.augment import augment
@@ -220,3 +221,28 @@ def test_cli_run_and_augment_small(tmp_path, capsys):
     assert "exists already" in msg
     msg = _cli_error(["augment", str(tmp_path / "rec"), "--out", str(tmp_path / "aug"), "--range"], capsys)
     assert "no ground truth" in msg and not (tmp_path / "aug").exists()
+
+
+@pytest.mark.slow
+def test_a_simulated_recording_is_fused_with_its_emulators_vo_noise(tmp_path):
+    """`uavpose simulate paper-outdoor` then `uavpose run` with no config: the recording's VO is the
+    emulator (vo0/sensor.yaml: simulated), so the filter's VO noise stays the emulator's size (the
+    filter's defaults, the paper's ORB-SLAM row) instead of the real-recording defaults chosen on
+    V1_01 (0.1 m, 1 deg), under which this VO was gated and the run drifted (ATE 17.9 m; 0.67 m now).
+    The same VO given as a file is a VO of its own and gets the real-recording defaults."""
+    from uavpose.app.run import RECORDING_VO_SIGMA_P_M, resolve_config
+    from uavpose.config import VisionConfig
+    from uavpose.sim.scenarios import simulate
+
+    write_asl(simulate("paper-outdoor", 0), tmp_path / "rec")
+    s = run_recording(tmp_path / "rec", tmp_path / "out")
+    assert "vo" in s["simulated_streams"]
+    assert s["metrics"]["ate_se3_rmse_m"] < 1.0, s["metrics"]
+    ds = read_asl(tmp_path / "rec")
+    assert resolve_config(None, ds)[0].vision.sigma_p_m == VisionConfig().sigma_p_m
+    own = dataclasses.replace(ds, meta={**ds.meta, "simulated_streams": ["imu", "mag", "range", "truth"]})
+    assert resolve_config(None, own)[0].vision.sigma_p_m == RECORDING_VO_SIGMA_P_M
+    write_tum_file(Trajectory(t_s=ds.vo.t_s, p=ds.vo.p_VC, q_wxyz=ds.vo.q_VC, t0_ns=ds.t0_ns), tmp_path / "vo.tum")
+    s = run_recording(tmp_path / "rec", tmp_path / "out2", vo=tmp_path / "vo.tum")
+    assert "vo" not in s["simulated_streams"]
+    assert yaml.safe_load((tmp_path / "out2" / "config.yaml").read_text())["vision"]["sigma_p_m"] == RECORDING_VO_SIGMA_P_M

@@ -21,6 +21,8 @@ Conventions (documented here once):
   recording's VO is fused with :data:`RECORDING_VO_SIGMA_P_M` and :data:`RECORDING_VO_SIGMA_THETA_RAD`
   (the filter's defaults are the paper's outdoor VO, a simulated one): conservative for a VO
   that tracks a room or a building, its NIS below the chi-square mean (docs/design.md 13.16).
+  A recording whose VO is uavpose's emulator (``uavpose simulate``: ``vo0/sensor.yaml`` says
+  ``simulated: true``) keeps the filter's defaults, the emulator's own size.
 - **Magnetometer heading.** Without a VO (and unless the config file says), the magnetometer's
   heading is fused in flight too (``vision.use_mag_heading``, the yaw-only model): it is then the
   only aid of the yaw.
@@ -182,7 +184,7 @@ def resolve_config(config_path: str | Path | None, ds: Dataset,
         source = rate_by = "the recording's IMU calibration"
     cfg, rate = resolve_imu_rate(cfg, ds, sets_rate, rate_by)
     vision = raw.get("vision") if isinstance(raw.get("vision"), dict) else {}
-    if not {"sigma_p_m", "sigma_theta_rad"} & set(vision):
+    if not {"sigma_p_m", "sigma_theta_rad"} & set(vision) and "vo" not in ds.meta.get("simulated_streams", ()):
         cfg = dataclasses.replace(cfg, vision=dataclasses.replace(
             cfg.vision, sigma_p_m=RECORDING_VO_SIGMA_P_M, sigma_theta_rad=RECORDING_VO_SIGMA_THETA_RAD))
     sets_heading = "use_mag_heading" in vision
@@ -331,6 +333,9 @@ def _assemble(input_path, vo, gt, range_path, calib_path, vo_format, vo_frontend
     if vo_frontend or (vo_frontend is None and ds.vo is None and ds.images is not None):
         ds, frontend = frontend_vo(ds)
         sources["vo"] = "uavpose.vo front end on cam0"
+    if "vo" in sources:  # a VO of its own: not the recording's simulated one
+        sim = [k for k in ds.meta.get("simulated_streams", []) if k != "vo"]
+        ds = dataclasses.replace(ds, meta={**ds.meta, "simulated_streams": sim})
     if gt is not None:
         ds = dataclasses.replace(ds, truth=truth_from_file(gt, ds.t0_ns))
         sources["truth"] = str(gt)
