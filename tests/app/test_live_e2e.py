@@ -19,6 +19,7 @@ import pytest
 
 from uavpose import cli
 from uavpose.app.replay_mavlink import flight_messages, pack
+from uavpose.config import VisionConfig
 from uavpose.dataset import Dataset, ImuStream, MagStream, RangeStream, VoStream
 from uavpose.eval.alignment import umeyama
 from uavpose.io import write_asl
@@ -28,7 +29,6 @@ from uavpose.sim.scenarios import simulate
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 ENV = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-FLIGHT_1X_S = 18.0
 
 
 def _ports(n):
@@ -111,10 +111,14 @@ def rms_vs(traj, msgs, offset_s):
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    """The short simulated flight as received over MAVLink, in an ASL folder (the offline run's input)."""
+    """The simulated paper-outdoor flight as received over MAVLink, in an ASL folder (the offline run's
+    input), and the config both runs take: the VO's noise, which its sender knows (the emulator's,
+    the filter's defaults; without it a recording gets the real-recording defaults, 0.1 m and 1 deg)."""
     root = tmp_path_factory.mktemp("live")
-    ds = simulate("short-flight", 0)
+    ds = simulate("paper-outdoor", 0)
     write_asl(received_dataset(ds), root / "rec")
+    v = VisionConfig()
+    (root / "vo.yaml").write_text(f"vision:\n  sigma_p_m: {v.sigma_p_m!r}\n  sigma_theta_rad: {v.sigma_theta_rad!r}\n")
     return root, ds
 
 
@@ -123,11 +127,11 @@ def test_live_matches_the_offline_run_at_1x_and_sigint_writes_a_run_folder(recor
     root, _ = recording
     fc, vo = _ports(2)
     live = Proc("live", "--mavlink", f"udpin:127.0.0.1:{fc}", "--vo-in", f"udpin:127.0.0.1:{vo}", "--calib", "rec",
-                "--out", "live1", "--stamp", "autopilot", cwd=root)  # the comparison at exact stamps
-    offline = Proc("run", "rec", "--causal", "--out", "offline", cwd=root)  # meanwhile: the 1x flight is mostly idle
+                "--out", "live1", "--stamp", "autopilot", "--config", "vo.yaml", cwd=root)  # at exact stamps
+    offline = Proc("run", "rec", "--causal", "--out", "offline", "--config", "vo.yaml", cwd=root)  # meanwhile: the 1x flight is mostly idle
     live.wait_for("listening on")
     replay = Proc("replay-mavlink", "rec", "--to", f"udpout:127.0.0.1:{fc}", "--vo-to", f"udpout:127.0.0.1:{vo}",
-                  "--duration", str(FLIGHT_1X_S), "--record", "back.tlog", "--linger", "5", cwd=root)
+                  "--record", "back.tlog", "--linger", "5", cwd=root)  # the whole flight
     assert replay.finish()[0] == 0
     live.p.send_signal(signal.SIGINT)
     rc, out, err = live.finish()
@@ -164,10 +168,11 @@ def lossy_10x(recording):
     from uavpose.app.live_session import LiveOptions
 
     root, ds = recording
-    _, clean = feed(ds.calib, wire_samples(received_dataset(ds)), LiveOptions(lag_s=1.0))
+    _, clean = feed(ds.calib, wire_samples(received_dataset(ds)), LiveOptions(lag_s=1.0, config_path=str(root / "vo.yaml")))
     fc, vo = _ports(2)
     live = Proc("live", "--mavlink", f"udpin:127.0.0.1:{fc}", "--vo-in", f"udpin:127.0.0.1:{vo}", "--calib", "rec",
-                "--out", "lossy", "--lag", "1.0", "--stamp", "autopilot", "--idle-exit", "1.5", cwd=root)
+                "--out", "lossy", "--lag", "1.0", "--stamp", "autopilot", "--idle-exit", "1.5", "--config", "vo.yaml",
+                cwd=root)
     live.wait_for("listening on")
     replay = Proc("replay-mavlink", "rec", "--to", f"udpout:127.0.0.1:{fc}", "--vo-to", f"udpout:127.0.0.1:{vo}",
                   "--speed", "10", "--loss", "0.05", "--reorder", "0.05", "--seed", "3", "--record", "lossy.tlog",
@@ -188,10 +193,9 @@ def test_five_percent_loss_with_reordering_at_10x_is_counted(lossy_10x):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 17, unmet: lossy ATE 1.70 m against 1.38 m lossless (+23 %; "
-                   "different seeded 5 % drops of this flight give 1.29-2.30 m offline, and the ~330 reordered "
-                   "IMU packets are dropped as out of order)")
 def test_five_percent_loss_with_reordering_at_10x_keeps_the_accuracy(lossy_10x):
+    """ATE within 20 % of the lossless session's. Measured: 0.6736 m against 0.6647 m (+1.3 %); other
+    seeds of the loss (5, 7; not asserted) 0.6701 m and 0.6721 m."""
     root, ds, clean = lossy_10x["root"], lossy_10x["ds"], lossy_10x["clean"]
     assert lossy_10x["rc"] == (0, 0), lossy_10x["err"]
     # the session's fused trajectory (its run folder; the ODOMETRY it sent in the 1x test): at 10x on a
