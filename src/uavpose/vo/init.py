@@ -130,10 +130,9 @@ def select_motion(cands, K, x1, x2, inv_s2, cfg: VoConfig, n_inliers: int, clear
         good, tri, p, cosp = _check_rt(R, t, K, x1, x2, inv_s2)
         results[i] = (int(good.sum()), tri, p, cosp, R, t, results[i][6])
     results.sort(key=lambda r: -r[0])
-    best = results[0]
-    rivals = [r for r in results[1:] if not _same_motion(r, best)]
-    own = best[6] or any(r[6] for r in results[1:] if _same_motion(r, best))
-    results = [best] + rivals
+    best, same = results[0], [_same_motion(r, results[0]) for r in results[1:]]
+    own = best[6] or any(r[6] for r, s in zip(results[1:], same) if s)
+    results = [best] + [r for r, s in zip(results[1:], same) if not s]
     sel = _accept(best, cfg, n_inliers, None if own else cfg.init_prior_min_parallax_deg)
     if sel is None:
         return None, results, False
