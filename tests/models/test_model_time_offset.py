@@ -9,7 +9,7 @@ import pytest
 
 from uavpose.filter.eskf import Idx, NominalState, inject
 from uavpose.geometry import make_pose, quat_to_rot, rot_to_quat, rpy_to_rot, so3_exp, so3_log
-from uavpose.models.time_offset import camera_rates, time_shifted
+from uavpose.models.time_offset import camera_rates, time_shifted, time_shifted_compiled
 from uavpose.models.visual_pose import visual_pose_model
 from model_jacobian import numeric_h
 
@@ -136,3 +136,18 @@ def test_no_column_and_zero_offset_leave_the_model_alone() -> None:
         np.testing.assert_allclose(a, b, atol=1e-15)
     x2 = inject(x, np.zeros(15))
     assert time_shifted(meas, x2, np.zeros(3), T_BC, 0.1, Idx.N + 1, Idx.N)[1].shape == (6, Idx.N + 1)
+
+
+@pytest.mark.parametrize("n, col", [(Idx.N, None), (Idx.N + 4, Idx.N + 2), (Idx.N + 1, Idx.N)])
+def test_compiled_shift_equals_the_model(n: int, col) -> None:
+    """The numba kernel against the readable routine, on random states, rates, offsets and an H
+    already as wide as the filter: the same r and H to 1e-12, R passed through."""
+    rng = np.random.default_rng(SEED + 1)
+    for _ in range(20):
+        x = _state(rng)
+        r = np.concatenate([rng.normal(size=3), 0.3 * rng.normal(size=3)])
+        H = rng.normal(size=(6, n if rng.random() < 0.5 else Idx.N))
+        R = np.diag(rng.uniform(0.01, 1.0, 6))
+        args = ((r, H, R), x, rng.normal(size=3), T_BC, float(rng.normal(0.0, 0.05)), n, col)
+        for a, b in zip(time_shifted(*args), time_shifted_compiled(*args)):
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)

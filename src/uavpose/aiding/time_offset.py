@@ -12,7 +12,7 @@ import numpy as np
 from ..config import VisionConfig
 from ..filter.augmented import Constant
 from ..filter.eskf import Eskf, Innovation
-from ..models.time_offset import time_shifted
+from ..models.time_offset import time_shifted, time_shifted_compiled
 
 BLOCK = "t_d"
 
@@ -36,10 +36,12 @@ class TimeOffset:
 
     def shifted(self, kf: Eskf, meas: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``meas`` = (r, H, R) of a visual pose at the filter's time, the prediction advanced by
-        the current ``t_d`` with the filter's velocity and its gyro sample there."""
+        the current ``t_d`` with the filter's velocity and its gyro sample there (compiled unless the
+        filter runs its numpy reference update)."""
         col = kf.aug_slice(BLOCK).start if self.estimated else None
         t_d = float(kf.aug_x[BLOCK][0]) if self.estimated else self.value_s
-        return time_shifted(meas, kf.x, kf.gyro_rad_s, self.T_BC, t_d, kf.P.shape[0], col)
+        shift = time_shifted if kf.reference_update else time_shifted_compiled
+        return shift(meas, kf.x, kf.gyro_rad_s, self.T_BC, t_d, kf.P.shape[0], col)
 
     def record(self, kf: Eskf, t_s: float, rec: Innovation | None) -> None:
         """After a visual pose update ``rec``, if it was accepted: the estimate and its sigma, logged."""

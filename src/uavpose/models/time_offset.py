@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..filter import kernel_so3 as so3
 from ..filter.eskf import Idx, NominalState
+from ..filter.kernel import njit
 from ..geometry import quat_to_rot, skew, so3_exp, so3_log
 
 
@@ -62,3 +64,52 @@ def time_shifted(
         out_H[0:3, col] = v_WC
         out_H[3:6, col] = w_C
     return out_r, out_H, R
+
+
+# ---------------------------------------------------------------- the same, compiled
+
+
+def time_shifted_compiled(
+    meas: tuple[np.ndarray, np.ndarray, np.ndarray],
+    x: NominalState,
+    gyro_rad_s: np.ndarray,
+    T_BC: np.ndarray,
+    t_d_s: float,
+    n_states: int,
+    col: int | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`time_shifted` by a numba kernel (the tests: the same to 1e-12); what the update runs
+    per VO pose."""
+    r, H, R = meas
+    f = np.ascontiguousarray
+    out_r, out_H = _shift_kernel(f(r, float), f(H, float), f(x.q_WB, float), f(x.v_WB, float), f(x.b_g, float),
+                                 f(gyro_rad_s, float), f(T_BC, float), float(t_d_s), n_states, -1 if col is None else col)
+    return out_r, out_H, np.asarray(R, float)
+
+
+@njit(cache=True)
+def _shift_kernel(r, H, q_WB, v_WB, b_g, gyro, T_BC, t_d, n, col):
+    """The residual and H of :func:`time_shifted`, written out (``col`` -1: t_d is no state)."""
+    R_WB = so3.quat_to_rot(q_WB)
+    R_BC, p_BC = T_BC[:3, :3].copy(), T_BC[:3, 3].copy()
+    w_B = gyro - b_g
+    v_WC = v_WB + so3.vec3(R_WB, np.cross(w_B, p_BC))
+    w_C = so3.vec3(R_BC.T.copy(), w_B)
+    m = r.shape[0]
+    out_r = np.empty(m)
+    out_r[0:3] = r[0:3] - v_WC * t_d
+    out_r[3:6] = so3.so3_log(so3.mat3(so3.so3_exp(-w_C * t_d), so3.so3_exp(r[3:6].copy())))
+    out_H = np.zeros((m, n))
+    out_H[:, :H.shape[1]] = H
+    d_theta = so3.mat3(R_WB, so3.skew(np.cross(w_B, p_BC)))
+    d_bg = so3.mat3(R_WB, so3.skew(p_BC))
+    for i in range(3):
+        out_H[i, 6 + i] += t_d  # Idx.v
+        for j in range(3):
+            out_H[i, 3 + j] -= t_d * d_theta[i, j]  # Idx.theta
+            out_H[i, 12 + j] += t_d * d_bg[i, j]  # Idx.bg
+            out_H[3 + i, 12 + j] -= t_d * R_BC[j, i]
+    if col >= 0:
+        out_H[0:3, col] = v_WC
+        out_H[3:6, col] = w_C
+    return out_r, out_H
