@@ -69,10 +69,11 @@ def write_states(path: Path, res: RunResult, t0_ns: int, replayed: np.ndarray | 
     replayed = np.zeros(len(res.t_s), bool) if replayed is None else replayed
     flags = np.column_stack([res.imu_gap, fusing, replayed]).astype(int)
     header = ",".join(STATE_COLUMNS + tuple(f"flag_{f}" for f in HEALTH_FLAGS))
+    line = "%s," + ",".join(["%.10g"] * numeric.shape[1]) + ",%s," + ",".join(["%d"] * flags.shape[1]) + "\n"  # nan: "nan"
     with atomic_open(path) as f:
         f.write(header + "\n")
-        for t, row, ph, fl in zip(_stamps(res.t_s, t0_ns), numeric.tolist(), phase.tolist(), flags.tolist()):
-            f.write(t + "," + ",".join("nan" if v != v else f"{v:.10g}" for v in row) + f",{ph}," + ",".join(map(str, fl)) + "\n")
+        f.writelines(line % (t, *row, ph, *fl)
+                     for t, row, ph, fl in zip(_stamps(res.t_s, t0_ns), numeric.tolist(), phase.tolist(), flags.tolist()))
 
 
 def write_innovations(path: Path, res: RunResult, t0_ns: int) -> None:

@@ -293,8 +293,10 @@ def _stamps_s(traj: Trajectory) -> list[str]:
 
 
 def _rows(cols: list[np.ndarray]) -> list[str]:
+    """Each row's values as repr (the shortest text that reads back to the same float), space-separated."""
     data = np.column_stack(cols)
-    return [" ".join(map(repr, row)) for row in data.tolist()]
+    line = " ".join(["%r"] * data.shape[1])
+    return [line % tuple(row) for row in data.tolist()]
 
 
 def write_tum(traj: Trajectory, path: str | Path) -> None:
