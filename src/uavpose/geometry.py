@@ -12,9 +12,15 @@ import numpy as np
 _SMALL = 1e-8
 
 
+def _floats(a) -> list[float]:
+    """A short float64 vector's entries as Python floats: the same IEEE arithmetic as numpy's
+    scalars, without their per-operation cost (a 3x3 from a quaternion: ~4x faster)."""
+    return a.tolist() if isinstance(a, np.ndarray) and a.dtype == np.float64 else [float(v) for v in a]
+
+
 def skew(a: np.ndarray) -> np.ndarray:
     """The 3x3 skew matrix ``[a x]`` (docs/design.md section 2, not the paper's (P20))."""
-    ax, ay, az = a
+    ax, ay, az = _floats(a)
     return np.array([[0.0, -az, ay], [az, 0.0, -ax], [-ay, ax, 0.0]])
 
 
@@ -125,7 +131,7 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion ``[w, x, y, z]``."""
-    w, x, y, z = q
+    w, x, y, z = _floats(q)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],

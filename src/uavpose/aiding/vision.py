@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,7 +110,8 @@ class VisionAiding:
     def fuse(self, kf: Eskf, t_s: float, p_VC: np.ndarray, q_VC: np.ndarray, segment: int, counts: StreamCounts) -> None:
         """A valid VO camera pose in V at the filter's time."""
         p_VC = np.asarray(p_VC, float)
-        R_VC = quat_to_rot(np.asarray(q_VC) / np.linalg.norm(q_VC))
+        q_VC = np.asarray(q_VC, float)
+        R_VC = quat_to_rot(q_VC / math.sqrt(q_VC @ q_VC))  # np.linalg.norm's arithmetic, without its overhead
         if self.segment is not None and segment != self.segment and self.fixed_vo_frame is None:
             self.new_segment(kf)
         self.segment = segment

@@ -256,13 +256,15 @@ def block_steps(blocks: list[AugBlock], travel: Travel, compiled: bool = False) 
 
 
 def advance_blocks(blocks: list[AugBlock], values: dict[str, np.ndarray], P: np.ndarray,
-                   travel: Travel, compiled: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                   travel: Travel, compiled: bool = False, in_place: bool = False,
+                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The augmented blocks over ``travel``: returns the covariance and the nominal values after
     it. Random walks gain ``q dt``; a moving block (:func:`block_steps`) goes by its transition
     ``A_b`` (nominal and covariance) and gains its ``Q_b``. ``P``'s core-augmented block has been
     propagated by the core's Phi already. ``compiled``: the steps and turns by
-    :mod:`uavpose.filter.augmented_kernel` (the same to 1e-12)."""
-    P = np.array(P, dtype=float)  # a copy, C-ordered
+    :mod:`uavpose.filter.augmented_kernel` (the same to 1e-12). ``in_place``: ``P`` (C-ordered
+    float) is changed and returned, not copied (a caller's own fresh copy)."""
+    P = P if in_place else np.array(P, dtype=float)  # a copy, C-ordered
     for b in blocks:
         if isinstance(b.process, RandomWalk):
             d = np.arange(b.start, b.start + b.size)

@@ -88,6 +88,10 @@ def _check_sample(name: str, a: np.ndarray) -> np.ndarray:
 _BATCH_FIELDS = ("t_s", "gyro_rad_s", "acc_m_s2")
 
 
+def _is_float_array(a: object, ndim: int) -> bool:
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == ndim
+
+
 def _check_batch(t_s: np.ndarray, gyro: np.ndarray, acc: np.ndarray, t_last_s: float, max_gap_s: float) -> int:
     """Finite samples after ``t_last_s``, increasing, else :class:`InputError`; returns how many
     steps are longer than ``max_gap_s`` (compiled: :func:`uavpose.filter.kernel.check_batch`)."""
@@ -131,7 +135,8 @@ class Eskf:
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
         self._no_aug = np.zeros((Idx.N, 1))  # the kernel's P_ca without augmented states
-        self._rot_cache: tuple[tuple[int, ...], np.ndarray] = ((), np.array([Idx.theta.start]))
+        self._slices: dict[str, slice] | None = None  # aug_slice's, by block name
+        self._rot_starts: tuple[np.ndarray, int] | None = None  # rotation_starts', and len(aug) then
 
     # ------------------------------------------------------------ augmented states
 
@@ -140,10 +145,11 @@ class Eskf:
         return self.P.shape[0] - Idx.N
 
     def aug_slice(self, name: str) -> slice:
-        for b in self.aug:
-            if b.name == name:
-                return slice(b.start, b.start + b.size)
-        raise KeyError(name)
+        """The columns of block ``name`` in the error state (KeyError when it is none)."""
+        slices = self._slices
+        if slices is None or len(slices) != len(self.aug):  # rebuilt after a block is added or dropped
+            slices = self._slices = {b.name: slice(b.start, b.start + b.size) for b in self.aug}
+        return slices[name]
 
     def add_block(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, process: Process) -> None:
         """Append a block ``e = J dx + w`` (``w`` independent, covariance ``P_own``) to the error
@@ -154,6 +160,7 @@ class Eskf:
         self.P = clone_covariance(self.P, J, P_own)
         self.aug.append(block)
         self.aug_x[name] = value
+        self._slices = self._rot_starts = None
 
     def set_markov_frame(self, name: str, M: np.ndarray) -> None:
         """The Gauss-Markov block ``name`` is driven along the axes of ``M`` from now on (its noise
@@ -182,9 +189,11 @@ class Eskf:
         """Marginalize every augmented state out (a new VO map: docs/design.md 7)."""
         self.P = drop_blocks(self.P)
         self.aug, self.aug_x = [], {}
+        self._slices = self._rot_starts = None
 
     def _advance_blocks(self, P: np.ndarray, travel: Travel) -> np.ndarray:
-        P, values = advance_blocks(self.aug, self.aug_x, P, travel, compiled=not self.reference_update)
+        P, values = advance_blocks(self.aug, self.aug_x, P, travel, compiled=not self.reference_update,
+                                   in_place=not self.reference_update)
         self.aug_x.update(values)
         return P
 
@@ -238,10 +247,7 @@ class Eskf:
         )
         xv, P_cc, dth, dv, p_out, q_out, v_out, pd_out, P_ca, dist, dist_h = out
         if aug:
-            P = self.P.copy()
-            P[:n_core, :n_core] = P_cc
-            P[:n_core, n_core:] = P_ca
-            P[n_core:, :n_core] = P_ca.T
+            P = eskf_kernel.with_core_blocks(self.P, P_cc, P_ca)
             self.P = self._advance_blocks(P, Travel(float(t_s[-1] - self.t_s), dist, dist_h, p_out[-1] - self.x.p_WB))
         else:
             self.P = P_cc
@@ -288,9 +294,10 @@ class Eskf:
     def _checked(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``r``, ``H`` (n columns, or the core's 15: the rest zero) and ``R`` as float arrays
         that fit the filter, else :class:`FilterError` (their values are checked by the update)."""
-        r = np.atleast_1d(np.asarray(r, dtype=float))
-        H = np.atleast_2d(np.asarray(H, dtype=float))
-        R = np.atleast_2d(np.asarray(R, dtype=float))
+        if not (_is_float_array(r, 1) and _is_float_array(H, 2) and _is_float_array(R, 2)):  # the models' own: as they are
+            r = np.atleast_1d(np.asarray(r, dtype=float))
+            H = np.atleast_2d(np.asarray(H, dtype=float))
+            R = np.atleast_2d(np.asarray(R, dtype=float))
         m = len(r)
         n = self.P.shape[0]
         if r.ndim != 1 or H.shape not in ((m, n), (m, Idx.N)) or R.shape != (m, m):
@@ -342,7 +349,7 @@ class Eskf:
 
     def rotation_starts(self) -> np.ndarray:
         """The first index of every rotation error: the core's dtheta and each "rot" block."""
-        key = tuple(b.start for b in self.aug if b.kind == "rot")
-        if self._rot_cache[0] != key:
-            self._rot_cache = (key, np.array((Idx.theta.start,) + key, dtype=np.int64))
-        return self._rot_cache[1]
+        if self._rot_starts is None or self._rot_starts[1] != len(self.aug):  # rebuilt as aug_slice's
+            key = tuple(b.start for b in self.aug if b.kind == "rot")
+            self._rot_starts = (np.array((Idx.theta.start,) + key, dtype=np.int64), len(self.aug))
+        return self._rot_starts[0]

@@ -294,3 +294,18 @@ def positive_semidefinite_to_rounding(P, rel):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / L[j, j]
     return True
+
+
+@njit(cache=True)
+def with_core_blocks(P, P_cc, P_ca):
+    """A copy of ``P`` with its core block ``P_cc`` (15 x 15) and core-augmented block ``P_ca``
+    (15 x a, mirrored) replaced: the full covariance after a batch of :func:`propagate`."""
+    out = P.copy()
+    nc = P_cc.shape[0]
+    for i in range(nc):
+        for j in range(nc):
+            out[i, j] = P_cc[i, j]
+        for j in range(P_ca.shape[1]):
+            out[i, nc + j] = P_ca[i, j]
+            out[nc + j, i] = P_ca[i, j]
+    return out

@@ -7,6 +7,7 @@ local: ``R_WB = R_hat_WB Exp(dtheta)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,9 +68,10 @@ def reset_jacobian(dtheta: np.ndarray) -> np.ndarray:
 def check_unit_quaternion(q: np.ndarray, name: str, tol: float = 1e-6) -> np.ndarray:
     """A finite unit quaternion, else :class:`InputError` naming ``name``."""
     q = np.asarray(q, dtype=float)
-    if q.shape != (4,) or not np.isfinite(q).all():
+    n2 = sum(v * v for v in q.tolist()) if q.shape == (4,) else np.nan  # not finite if any value is not
+    if not math.isfinite(n2) and (q.shape != (4,) or not np.isfinite(q).all()):
         raise InputError(f"{name}: expected 4 finite values [w, x, y, z], got {q.tolist()}")
-    n = float(np.linalg.norm(q))
+    n = math.sqrt(n2) if math.isfinite(n2) else float(np.linalg.norm(q))
     if abs(n - 1.0) > tol:
         raise InputError(f"{name}: quaternion is not unit (norm {n:.9f})")
     return q

@@ -108,6 +108,25 @@ def _cho_solve(L, b):
 
 
 @njit(cache=True)
+def _gain(L, U):
+    """``K = U S^-1``, ``S = L L^T``: :func:`_cho_solve` on each row of ``U``, into one array."""
+    n, m = U.shape
+    K = np.empty((n, m))
+    for r in range(n):
+        for i in range(m):
+            s = U[r, i]
+            for k in range(i):
+                s -= L[i, k] * K[r, k]
+            K[r, i] = s / L[i, i]
+        for i in range(m - 1, -1, -1):
+            s = K[r, i]
+            for k in range(i + 1, m):
+                s -= L[k, i] * K[r, k]
+            K[r, i] = s / L[i, i]
+    return K
+
+
+@njit(cache=True)
 def _all_finite(a):
     for v in a.ravel():
         if not np.isfinite(v):
@@ -131,12 +150,13 @@ def _gain_terms(P, H, R):
     for q in range(nc):
         for a in range(m):
             HT[q, a] = H[a, cols[q]]
-    U = np.zeros((n, m))
+    U = np.empty((n, m))
     for i in range(n):
-        for q in range(nc):
-            p = P[i, cols[q]]
-            for a in range(m):
-                U[i, a] += p * HT[q, a]
+        for a in range(m):
+            s = 0.0
+            for q in range(nc):
+                s += P[i, cols[q]] * HT[q, a]
+            U[i, a] = s
     S = np.empty((m, m))
     for a in range(m):
         for b in range(m):
@@ -152,25 +172,21 @@ def _joseph_expanded(P, U, K, S):
     """``P - U K^T - K U^T + K S K^T`` = ``P - U K^T + K D^T`` with ``D = K S - U`` (zero for
     the optimal gain, to rounding), on the upper triangle, mirrored."""
     n, m = P.shape[0], U.shape[1]
-    Dt = np.empty((m, n))  # D and K transposed: the inner loop runs along a row of the output
-    Kt = np.empty((m, n))
+    D = np.empty((n, m))
     for i in range(n):
         for a in range(m):
             s = -U[i, a]
             for b in range(m):
                 s += K[i, b] * S[b, a]
-            Dt[a, i] = s
-            Kt[a, i] = K[i, a]
+            D[i, a] = s
     out = np.empty((n, n))
     for i in range(n):
         for j in range(i, n):
-            out[i, j] = 0.5 * (P[i, j] + P[j, i])
-        for a in range(m):
-            k_ia, u_ia = K[i, a], U[i, a]
-            for j in range(i, n):
-                out[i, j] += k_ia * Dt[a, j] - u_ia * Kt[a, j]
-        for j in range(i + 1, n):
-            out[j, i] = out[i, j]
+            s = 0.5 * (P[i, j] + P[j, i])
+            for a in range(m):
+                s += K[i, a] * D[j, a] - U[i, a] * K[j, a]
+            out[i, j] = s
+            out[j, i] = s
     return out
 
 
@@ -219,17 +235,17 @@ def joseph_update(P, r, H, R, threshold, rot_starts):
         nis += r[a] * y[a]
     if nis > threshold:
         return GATED, nis, S, empty_dx, empty_P
-    K = np.empty((n, m))
-    for i in range(n):
-        K[i] = _cho_solve(L, U[i])
+    K = _gain(L, U)
     dx = np.zeros(n)
     for i in range(n):
         for a in range(m):
             dx[i] += K[i, a] * r[a]
     P_new = _reset_rotations(_joseph_expanded(P, U, K, S), dx, rot_starts)
     for i in range(n):
-        if not (np.isfinite(P_new[i, i]) and P_new[i, i] > 0.0) or not _all_finite(P_new[i]):
+        if not P_new[i, i] > 0.0:  # also NaN
             return INVALID_COVARIANCE, nis, S, empty_dx, empty_P
+    if not _all_finite(P_new):  # an infinite diagonal, or a non-finite value off it
+        return INVALID_COVARIANCE, nis, S, empty_dx, empty_P
     return ACCEPTED, nis, S, dx, P_new
 
 
