@@ -111,8 +111,16 @@ def test_the_twelve_figures_titles_labels_and_legends(tmp_path, monkeypatch):
     drawn = []
     to_png = plots.png_base64
     monkeypatch.setattr(plots, "png_base64", lambda fig, *a, **kw: drawn.append(axes_texts(fig)) or to_png(fig, *a, **kw))
-    build_context(write_run_dir(tmp_path / "r"))
+    build_context(write_run_dir(tmp_path / "r"), workers=1)  # drawn here, where the patch records them
     assert drawn == FIGURE_AXES
+
+
+@pytest.mark.slow
+def test_figures_drawn_on_two_processes_are_the_serial_ones(tmp_path):
+    run = write_run_dir(tmp_path / "r")
+    images = lambda ctx: [img for sec in ctx["sections"] for img in sec["images"]]  # noqa: E731
+    serial, parallel = images(build_context(run, workers=1)), images(build_context(run, workers=2))
+    assert len(serial) == len(FIGURE_AXES) and parallel == serial
 
 
 def test_every_embedded_png_decodes_to_a_non_blank_image(report):

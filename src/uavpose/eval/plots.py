@@ -12,7 +12,9 @@ column's extremes (:func:`uavpose.eval.decimate.minmax_indices`), one draw per f
 from __future__ import annotations
 
 import base64
+import functools
 import io
+import re
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -26,6 +28,16 @@ if TYPE_CHECKING:
 EST_COLOR, GT_COLOR = "tab:blue", "tab:orange"
 DPI = 80  # the PNGs' resolution: an 11-inch figure is 880 px wide, the report's column
 WIDTH_IN = 11.0
+
+
+def load_matplotlib() -> None:
+    """Import what the figures use (matplotlib's Figure, Agg, mplot3d and ticker; PIL), which
+    the first figure would otherwise import: before forking processes that draw."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import matplotlib.ticker  # noqa: F401
+    import mpl_toolkits.mplot3d  # noqa: F401
+    import PIL.PngImagePlugin  # noqa: F401
 
 
 def new_figure(width_in: float, height_in: float) -> Figure:
@@ -51,10 +63,17 @@ def grid(fig: Figure, nrows: int, ncols: int, margins_in: tuple[float, float, fl
     return fig.subplots(nrows, ncols, squeeze=False, gridspec_kw=spec | kw.pop("gridspec_kw", {}), **kw)
 
 
-def png_base64(fig: Figure, dpi: int = DPI) -> str:
-    """The figure as a base64-encoded PNG (ASCII text); the one draw of the figure."""
+def png_base64(fig: Figure) -> str:
+    """The figure as a base64-encoded PNG (ASCII text) at its own dpi; the one draw of the figure.
+
+    The pixels are ``savefig``'s; stored as RGB (the figure is opaque) with zlib level 1: a third
+    of the encoding time of savefig's RGBA at level 6, for files about as large."""
+    from PIL import Image
+
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    Image.fromarray(np.ascontiguousarray(rgb)).save(buf, format="png", compress_level=1)
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
@@ -150,6 +169,47 @@ def scale_figure(scale: dict[str, np.ndarray] | None, pairs: dict[str, np.ndarra
     return fig
 
 
+SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+WIDE_LOG_DECADES = 3.0  # a log axis spanning more decades has minor ticks at decades only
+
+
+def plain_log_label(label: str) -> str:
+    """A log axis label of matplotlib's mathtext form (``$\\mathdefault{2\\times10^{-3}}$``) as
+    plain text with Unicode superscripts (``2×10⁻³``): drawn as text, not parsed as mathtext (the
+    parse, redone for every figure, was a third of the NIS figure's time)."""
+    if not (label.startswith("$\\mathdefault{") and label.endswith("}$")):
+        return label
+    body = label[len("$\\mathdefault{"):-2].replace("\\times", "×")
+    body = re.sub(r"\^\{([^}]*)\}", lambda m: m.group(1).translate(SUPERSCRIPT), body)
+    return body.replace("-", "−")
+
+
+@functools.cache
+def plain_log_formatter_class() -> type:
+    """matplotlib's ``LogFormatterSciNotation`` (the log axis' default), its labels in plain text."""
+    from matplotlib.ticker import LogFormatterSciNotation
+
+    class PlainLogFormatter(LogFormatterSciNotation):
+        def __call__(self, x: float, pos: int | None = None) -> str:
+            return plain_log_label(super().__call__(x, pos))
+
+    return PlainLogFormatter
+
+
+def set_log_y(ax: Any) -> None:
+    """``ax.set_yscale("log")`` with the same ticks and labels, labels as plain text; on an axis of
+    more than :data:`WIDE_LOG_DECADES` decades the minor ticks only at decades (no 2..9 between)."""
+    from matplotlib.ticker import LogLocator
+
+    ax.set_yscale("log")
+    formatter = plain_log_formatter_class()
+    ax.yaxis.set_major_formatter(formatter(10))
+    ax.yaxis.set_minor_formatter(formatter(10, labelOnlyBase=False))
+    lo, hi = ax.get_ylim()
+    if np.log10(hi / lo) > WIDE_LOG_DECADES:
+        ax.yaxis.set_minor_locator(LogLocator(10, subs=(1.0,)))
+
+
 def nis_figure(innov: dict[str, np.ndarray], gate_probability: float) -> Figure:
     """NIS over time per measurement type (log scale) with the gate line χ²_dof(gate_probability)."""
     types = sorted(set(innov["type"].tolist()))
@@ -165,7 +225,7 @@ def nis_figure(innov: dict[str, np.ndarray], gate_probability: float) -> Figure:
         for dof in sorted(set(innov["dof"][m].astype(int).tolist())):
             ax.axhline(chi2_ppf(gate_probability, dof), color="k", ls="--", lw=0.8, label=f"gate (dof {dof})")
             ax.axhline(dof, color="gray", ls=":", lw=0.8, label=f"E[NIS] = {dof}")
-        ax.set_yscale("log")
+        set_log_y(ax)
         ax.set_ylabel(f"NIS {kind}")
         ax.legend(loc="upper right", fontsize="x-small", ncol=4)
     axes[-1].set_xlabel("t [s]")

@@ -24,6 +24,7 @@ from ..io.trajectory import Trajectory
 from . import plots
 from .association import associate, associate_trajectories
 from .consistency import nis_summary
+from .figure_jobs import FigureJob, draw_all
 from .metrics import ate
 from .alignment import align
 from .run_files import (
@@ -72,6 +73,11 @@ def _states_trajectory(states: dict[str, np.ndarray]) -> Trajectory:
     return Trajectory(states["t"], p, np.column_stack(q))
 
 
+def _series(t: np.ndarray, values: np.ndarray, *args: Any, **kw: Any) -> FigureJob:
+    """:func:`plots.series_figure` as a job: one panel per column of ``values``."""
+    return FigureJob(plots.series_figure, (t, values, *args), kw, cost=values.shape[1])
+
+
 def _rpy_deg(traj: Trajectory) -> np.ndarray:
     return np.degrees(np.unwrap(rots_to_rpy(quats_to_rots(traj.q_wxyz)), axis=0))  # no jumps at +-180 in plots
 
@@ -83,12 +89,12 @@ def _states_sections(est: Trajectory, gt: Trajectory | None, states: dict | None
     att_sig = np.degrees(sig_th) if sig_th is not None else None
     src = _states_trajectory(states) if states is not None else est
     figs = [
-        plots.series_figure(src.t_s, src.p, ("x", "y", "z"), "m", sig("sigma_p"), t_gt,
-                            gt.p if gt is not None else None, "position p_WB"),
-        plots.series_figure(src.t_s, _rpy_deg(src), ("roll", "pitch", "yaw"), "deg", att_sig, t_gt,
-                            _rpy_deg(gt) if gt is not None else None, "attitude (ZYX Euler)"),
+        _series(src.t_s, src.p, ("x", "y", "z"), "m", sig("sigma_p"), t_gt, gt.p if gt is not None else None,
+                "position p_WB"),
+        _series(src.t_s, _rpy_deg(src), ("roll", "pitch", "yaw"), "deg", att_sig, t_gt,
+                _rpy_deg(gt) if gt is not None else None, "attitude (ZYX Euler)"),
     ]
-    sec = _section("states", "States over time", images=[plots.png_base64(f) for f in figs])
+    sec = _section("states", "States over time", images=figs)
     if states is None:
         sec["note"] = "states.csv not available: estimate from trajectory.tum, no 3σ bands."
     else:
@@ -97,8 +103,8 @@ def _states_sections(est: Trajectory, gt: Trajectory | None, states: dict | None
                                    ("bg", "gyro bias", "rad/s")):
             values = columns_xyz(states, prefix)
             if values is not None:
-                fig = plots.series_figure(src.t_s, values, ("x", "y", "z"), unit, sig(f"sigma_{prefix}"), title=name)
-                sec["images"].append(plots.png_base64(fig))
+                sec["images"].append(_series(src.t_s, values, ("x", "y", "z"), unit, sig(f"sigma_{prefix}"),
+                                             title=name))
     return [sec]
 
 
@@ -113,10 +119,10 @@ def _error_section(est: Trajectory, gt: Trajectory | None, states: dict | None) 
         i_est, i_st = associate(est_a.t_s, states["t"], max_gap_s=1e-3)
         sigma = np.full_like(values, np.nan)
         sigma[i_est] = np.column_stack([columns_xyz(states, "sigma_p"), np.degrees(columns_xyz(states, "sigma_th"))])[i_st]
-    half = [plots.series_figure(est_a.t_s, values[:, s], names, unit, None if sigma is None else sigma[:, s],
-                                title=f"error estimate − truth ({unit}), no alignment")
+    half = [_series(est_a.t_s, values[:, s], names, unit, None if sigma is None else sigma[:, s],
+                    title=f"error estimate − truth ({unit}), no alignment")
             for s, names, unit in ((slice(0, 3), ("x", "y", "z"), "m"), (slice(3, 6), ("roll", "pitch", "yaw"), "deg"))]
-    return _section("errors", "Error over time", images=[plots.png_base64(f) for f in half],
+    return _section("errors", "Error over time", images=half,
                     note=f"{len(est_a)} samples associated within 10 ms; bands ±3σ of the filter.")
 
 
@@ -155,7 +161,8 @@ def _scale_section(run_dir: Path) -> dict:
     if scale is not None and len(scale["t"]):
         lam, sig = scale["estimate"][-1], scale["sigma"][-1]
         note = f"final λ̂ = {lam:.5g} ± {sig:.2g} (σ_λ/λ̂ = {sig / lam:.2%}), {int(scale['n_pairs'][-1])} pairs."
-    return _section("scale", "Monocular scale", images=[plots.png_base64(plots.scale_figure(scale, pairs))], note=note)
+    return _section("scale", "Monocular scale", images=[FigureJob(plots.scale_figure, (scale, pairs), cost=3.5)],
+                    note=note)
 
 
 def _time_offset_section(run_dir: Path) -> dict:
@@ -166,10 +173,9 @@ def _time_offset_section(run_dir: Path) -> dict:
                         note="time_offset.csv not available or empty (t_d not estimated, or no VO pose fused).")
     ms = 1e3 * np.column_stack([td["estimate"], td["sigma"]])
     band = np.column_stack([ms[:, 1], np.full(len(ms), np.nan)])  # ±3σ about t_d; none about σ
-    fig = plots.series_figure(td["t"], ms, ("t_d", "σ(t_d)"), "ms", band,
-                              title="t_d: a VO pose stamped t shows the body at t + t_d")
+    fig = _series(td["t"], ms, ("t_d", "σ(t_d)"), "ms", band, title="t_d: a VO pose stamped t shows the body at t + t_d")
     note = f"final t_d = {ms[-1, 0]:.2f} ± {ms[-1, 1]:.2f} ms (1σ), over {len(td['t'])} VO poses."
-    return _section("time_offset", "Camera-IMU time offset", images=[plots.png_base64(fig)], note=note)
+    return _section("time_offset", "Camera-IMU time offset", images=[fig], note=note)
 
 
 def _innovation_sections(run_dir: Path, gate_probability: float) -> list[dict]:
@@ -186,7 +192,7 @@ def _innovation_sections(run_dir: Path, gate_probability: float) -> list[dict]:
         rows = [[k, v["dof"], v["n"], v["accepted"], v["gated"], f"{v.get('mean_nis', float('nan')):.3f}",
                  "–" if "bounds" not in v else f"[{v['bounds'][0]:.3f}, {v['bounds'][1]:.3f}]"] for k, v in summary.items()]
         nis_sec = _section("innovations", "Innovations and NIS",
-                           images=[plots.png_base64(plots.nis_figure(innov, gate_probability))],
+                           images=[FigureJob(plots.nis_figure, (innov, gate_probability), cost=1.2 * len(summary))],
                            tables=[{"head": ["type", "dof", "updates", "accepted", "gated", "mean NIS (accepted)", "95% bounds (χ² cut at the gate)"], "rows": rows}],
                            note=f"Gate lines at χ²(dof) quantile {gate_probability}.")
     if innov is None and counts is None:
@@ -194,7 +200,7 @@ def _innovation_sections(run_dir: Path, gate_probability: float) -> list[dict]:
                                   note="innovations.csv, streams.csv and summary.json not available.")]
     stream_rows = [[s, c["used"], c["gated"], c["late"]] for s, c in (counts or {}).items()]
     streams = _section("streams", "What each stream contributed",
-                       images=[plots.png_base64(plots.streams_figure(innov, counts))],
+                       images=[FigureJob(plots.streams_figure, (innov, counts), cost=2.6)],
                        tables=[{"head": ["stream", "used", "gated", "late"], "rows": stream_rows}] if stream_rows else [])
     return [nis_sec, streams]
 
@@ -215,8 +221,9 @@ def _health_section(states: dict | None) -> dict:
     return _section("health", "Health flags", tables=tables, note=None if tables else "no flag_* or phase columns.")
 
 
-def build_context(run_dir: str | Path) -> dict:
-    """Everything the template shows, from the files of ``run_dir``."""
+def build_context(run_dir: str | Path, workers: int | None = None) -> dict:
+    """Everything the template shows, from the files of ``run_dir``; the figures drawn on
+    ``workers`` processes (:func:`uavpose.eval.figure_jobs.draw_all`; 1: this one alone)."""
     run_dir = Path(run_dir)
     states = _optional_csv(run_dir, "states.csv", ("t",))
     if (run_dir / "trajectory.tum").exists():
@@ -232,8 +239,8 @@ def build_context(run_dir: str | Path) -> dict:
     config = yaml.safe_load(config_text) if config_text else None
     gate = _find_key(config, "gate_probability") or DEFAULT_GATE_PROBABILITY
 
-    traj_fig = plots.trajectory_figure(est.p, gt.p if gt is not None else None)
-    sections = [_section("trajectory", "Trajectory", images=[plots.png_base64(traj_fig)],
+    traj_fig = FigureJob(plots.trajectory_figure, (est.p, gt.p if gt is not None else None), cost=3.5)
+    sections = [_section("trajectory", "Trajectory", images=[traj_fig],
                          note=None if gt is not None else "groundtruth.tum not available: estimate only.")]
     sections += _states_sections(est, gt, states)
     sections.append(_error_section(est, gt, states))
@@ -245,6 +252,9 @@ def build_context(run_dir: str | Path) -> dict:
     sections.append(_section("config", "Resolved config", available=config_text is not None, pre=config_text,
                              note=None if config_text is not None else "config.yaml not available."))
     summary = read_json(run_dir / "summary.json") if (run_dir / "summary.json").exists() else None
+    pngs = iter(draw_all([job for sec in sections for job in sec["images"]], workers))
+    for sec in sections:
+        sec["images"] = [next(pngs) for _ in sec["images"]]
     return {
         "title": f"uavpose run report: {final_name(run_dir)}",
         "n_poses": len(est),
@@ -265,11 +275,12 @@ def render_report(context: dict) -> str:
     return env.get_template("report.html.j2").render(**context)
 
 
-def write_report(run_dir: str | Path, out_path: str | Path | None = None) -> Path:
-    """Write ``report.html`` (or ``out_path``) for ``run_dir``; returns the path written."""
+def write_report(run_dir: str | Path, out_path: str | Path | None = None, workers: int | None = None) -> Path:
+    """Write ``report.html`` (or ``out_path``) for ``run_dir``, the figures drawn on ``workers``
+    processes (see :func:`build_context`); returns the path written."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: not a run directory")
     out = Path(out_path) if out_path is not None else run_dir / "report.html"
-    atomic_write_text(out, render_report(build_context(run_dir)))
+    atomic_write_text(out, render_report(build_context(run_dir, workers)))
     return out

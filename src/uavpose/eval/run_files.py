@@ -38,6 +38,7 @@ report section say "not available"):
 from __future__ import annotations
 
 import csv
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -78,36 +79,42 @@ def _parse_column(values: list[str] | tuple[str, ...]) -> np.ndarray:
         return np.array([v.strip() for v in values])
 
 
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+def _arrow_floats(column: Any) -> np.ndarray:
+    """A pyarrow integer or floating column as float64 (empty fields, nulls here, as NaN)."""
+    import pyarrow as pa
+
+    values = column.cast(pa.float64())  # safe: raises ArrowInvalid rather than round an integer
+    if values.null_count:
+        values = values.fill_null(float("nan"))
+    return np.frombuffer(values.buffers()[1], dtype=np.float64, count=len(values), offset=8 * values.offset).copy()
 
 
 def _columns_at_once(data: list[str], header: list[str]) -> dict[str, np.ndarray] | None:
-    """The columns as :func:`read_csv_columns` parses them, by numpy's C reader (about 3x faster
-    on a long states.csv); None where that could differ (quotes, an empty or ragged field, a
-    column with text after numbers): then the rows are read by the csv module."""
-    if not data or any('"' in ln for ln in data):
+    """The columns as :func:`read_csv_columns` parses them, by pyarrow's CSV reader (about 4x numpy's
+    loadtxt on a long states.csv); None where that could differ (quotes, a ragged row, a repeated
+    name, a column pyarrow reads as neither numbers nor text): then the rows are read by the csv
+    module. A text column goes through the same parse as there (:func:`_parse_column`)."""
+    if not data or len(set(header)) != len(header) or any('"' in ln for ln in data):
         return None
-    first = data[0].split(",")
-    if len(first) != len(header) or any(f.strip() == "" for f in first):
-        return None
-    text = [i for i, f in enumerate(first) if not _is_number(f)]
-    numeric = [i for i in range(len(header)) if i not in text]
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
     try:
-        values = np.loadtxt(data, delimiter=",", usecols=numeric, dtype=float, comments=None, ndmin=2) if numeric else None
-        words = np.loadtxt(data, delimiter=",", usecols=text, dtype=str, comments=None, ndmin=2) if text else None
-    except ValueError:
+        table = pa_csv.read_csv(
+            io.BytesIO("\n".join(data).encode("utf-8")),
+            read_options=pa_csv.ReadOptions(column_names=header, use_threads=False),
+            convert_options=pa_csv.ConvertOptions(null_values=[""], strings_can_be_null=False))
+        out = {}
+        for name in header:
+            column = table.column(name).combine_chunks()
+            if pa.types.is_integer(column.type) or pa.types.is_floating(column.type):
+                out[name] = _arrow_floats(column)
+            elif pa.types.is_string(column.type):
+                out[name] = _parse_column(column.to_pylist())
+            else:
+                return None
+    except pa.ArrowInvalid:
         return None
-    out, columns = {}, values.T.copy() if values is not None else None  # each column contiguous
-    for i, name in enumerate(header):
-        if i in text:
-            out[name] = np.array([w.strip() for w in words[:, text.index(i)].tolist()])
-        else:
-            out[name] = columns[numeric.index(i)]
     return out
 
 
