@@ -194,6 +194,51 @@ def memory(flight_s: float) -> None:
           + f" (of {sum(parts.values()):.0f}; every output row is kept: states, sigma, the INS-alone twin)")
 
 
+def streaming_memory_child(flight_s: float) -> None:
+    """In a fresh process: ``flight_s`` of simulated paper-outdoor flight through the streaming
+    estimator, every IMU sample's output taken and dropped (as a live run sends it on), the peak
+    RSS before and after, and the RSS growth over the second half (read by :func:`memory`)."""
+    from uavpose.online import arrival_order, start_online
+
+    logging.disable(logging.WARNING)
+    run_pipeline(simulate("paper-outdoor", 0))  # numba's code loaded and the caches warm: not per flight
+    cfg = default_config("paper-outdoor")
+    ds = simulate("paper-outdoor", 0, dataclasses.replace(cfg, trajectory=dataclasses.replace(cfg.trajectory,
+                                                                                               duration_s=flight_s)))
+    before = _rss_mb("VmRSS")
+    _reset_peak_rss()
+    t0 = time.perf_counter()
+    online = start_online(ds)
+    _, code, row = arrival_order(ds, online.t_s)
+    imu, rng, vo, mag = ds.imu, ds.range, ds.vo, ds.mag
+    half, rss_half, n_out = len(code) // 2, 0.0, 0
+    for j, (c, i) in enumerate(zip(code.tolist(), row.tolist())):
+        if c == 0:
+            n_out += online.push_imu(imu.t_s[i], imu.gyro_rad_s[i], imu.acc_m_s2[i]) is not None
+        elif c == 1:
+            online.push_range(rng.t_s[i], rng.range_m[i])
+        elif c == 2:
+            online.push_vo(vo.t_s[i], vo.p_VC[i], vo.q_VC[i], int(vo.segment[i]))
+        else:
+            online.push_mag(mag.t_s[i], mag.field_B[i])
+        if j == half:
+            rss_half = _rss_mb("VmRSS")
+    online.finish()
+    print(before, _rss_mb("VmHWM"), time.perf_counter() - t0, n_out, rss_half, _rss_mb("VmRSS"))
+
+
+def streaming_memory(flight_s: float) -> None:
+    out = subprocess.run([sys.executable, __file__, "--streaming-memory-child", str(flight_s)], capture_output=True,
+                         text=True, check=True).stdout.split()
+    before, peak, wall, n_out, rss_half, rss_end = (float(v) for v in out[:6])
+    per_h = 3600.0 / flight_s
+    print(f"memory, streaming (uavpose.online, outputs sent on, not kept), a {flight_s:.0f} s flight "
+          f"({n_out:,.0f} outputs; {n_out / wall:,.0f}/s) in a fresh process: peak RSS {peak:.0f} MB, {before:.0f} MB "
+          f"of it before the run (the simulated data included); the run adds {peak - before:.0f} MB: "
+          f"{(peak - before) * per_h:.0f} MB per hour of flight, {(rss_end - rss_half) * 2 * per_h:.0f} MB per hour "
+          f"from the second half's growth")
+
+
 STARTUP = """
 import time
 t0 = time.perf_counter()
@@ -221,11 +266,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flight-s", type=float, default=600.0, help="the memory run's flight [s] (3600: a whole hour)")
     ap.add_argument("--memory-child", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--streaming-memory-child", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     if args.memory_child:
         memory_child(args.memory_child)
+        return
+    if args.streaming_memory_child:
+        streaming_memory_child(args.streaming_memory_child)
         return
     logging.disable(logging.WARNING)
     startup()
@@ -233,6 +282,7 @@ def main() -> None:
     update_alone()
     whole_pipeline()
     memory(args.flight_s)
+    streaming_memory(args.flight_s)
 
 
 if __name__ == "__main__":

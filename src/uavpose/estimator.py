@@ -19,6 +19,7 @@ from .aiding.vo_frame import VoAnchor
 from .align import AlignmentResult
 from .config import Config
 from .dataset import Calibration
+from .filter.history import History
 
 STREAMS = ("imu", "range", "vo", "mag", "zupt")
 
@@ -126,7 +127,7 @@ class Estimator:
         return self.vision.scale_accepted_wide
 
     @property
-    def scale_log(self) -> list[tuple[float, float, float]]:
+    def scale_log(self) -> History[tuple[float, float, float]]:
         return self.vision.scale_log
 
     @property
@@ -144,7 +145,7 @@ class Estimator:
         return self.vision.resets
 
     @property
-    def time_offset_log(self) -> list[tuple[float, float, float]]:
+    def time_offset_log(self) -> History[tuple[float, float, float]]:
         """``(t, t_d, sigma)`` [s] after each accepted VO pose (docs/design.md 3.9)."""
         return self.vision.time_offset.log
 

@@ -201,7 +201,9 @@ def test_huge_residual_is_gated_and_state_untouched_unless_gating_off() -> None:
     rec = kf.update(np.full(4, 1e3), H, R, kind="range")
     assert not rec.accepted and rec.nis > 1e4
     assert kf.counts["range"]["gated"] == 1 and kf.counts["range"]["accepted"] == 0
-    assert kf.innovations[-1] is rec
+    kept = kf.innovations[-1]  # the same record, without S (its history is kept lean)
+    assert (kept.kind, kept.t_s, kept.nis, kept.accepted, kept.S) == (rec.kind, rec.t_s, rec.nis, rec.accepted, None)
+    assert kept.r is rec.r and rec.S.shape == (4, 4)
     _assert_unchanged(kf, snap)
     kf.update(np.full(4, 1e-3), H, R, kind="mag")  # counted per kind
     assert kf.counts["mag"]["accepted"] == 1 and kf.counts["range"]["accepted"] == 0

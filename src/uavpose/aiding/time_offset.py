@@ -12,6 +12,7 @@ import numpy as np
 from ..config import VisionConfig
 from ..filter.augmented import Constant
 from ..filter.eskf import Eskf, Innovation
+from ..filter.history import History
 from ..models.time_offset import time_shifted, time_shifted_compiled
 
 BLOCK = "t_d"
@@ -25,7 +26,7 @@ class TimeOffset:
         self.estimated = cfg.time_offset_sigma_s > 0.0
         self.value_s = float(cfg.time_offset_s)  # the last estimate (the prior until a pose is fused) [s]
         self.sigma_s = float(cfg.time_offset_sigma_s)  # its one-sigma [s]
-        self.log: list[tuple[float, float, float]] = []  # (t, t_d, sigma) after each accepted visual pose
+        self.log: History[tuple[float, float, float]] = History()  # (t, t_d, sigma) after each accepted visual pose
 
     def add(self, kf: Eskf) -> None:
         """The block, if it is estimated and not in the state: at the first VO pose fused, and

@@ -15,6 +15,7 @@ from ..config import Config
 from ..dataset import Calibration
 from ..errors import InputError
 from ..filter.eskf import Eskf, check_unit_quaternion
+from ..filter.history import History
 from ..geometry import quat_to_rot
 from ..models.visual_pose import visual_pose_model, visual_pose_model_compiled, vo_to_world
 from .counts import StreamCounts, fuse_or_refuse
@@ -67,7 +68,7 @@ class VisionAiding:
         self.scale_value: float | None = None
         self.scale_sigma = float("nan")  # standard error of scale_value (NaN when fixed by calibration)
         self.scale_accepted_wide = False  # accepted once the climb was over, sigma above max_rel_sigma
-        self.scale_log: list[tuple[float, float, float]] = []  # (t, lambda, sigma) as applied
+        self.scale_log: History[tuple[float, float, float]] = History()  # (t, lambda, sigma) as applied
         self.fusing_since_s: float | None = None
         self.first: FirstFrame | None = None
         self.segment: int | None = None

@@ -31,6 +31,7 @@ from .augmented import (
     new_block,
     with_noise_frame,
 )
+from .history import History
 from .ins import Increments, InsState, ins_step
 from .propagation import core_step, covariance_step, discretize, error_jacobians, noise_diagonal, noise_psd
 from .state import Idx, NominalState, check_unit_quaternion, inject, reset_jacobian
@@ -41,14 +42,16 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Innovation:
-    """One update's record, read by the report and the consistency checks."""
+    """One update's record, read by the report and the consistency checks. ``S`` is in the record
+    :meth:`Eskf.update` returns; the filter's history (``Eskf.innovations``) keeps its records
+    without it (None): the 6x6 of every visual pose was most of a long run's memory."""
 
     kind: str
     t_s: float
     r: np.ndarray
-    S: np.ndarray
+    S: np.ndarray | None
     nis: float
     accepted: bool
 
@@ -116,7 +119,7 @@ class Eskf:
     gravity_m_s2: float = 9.81
     gate_probability: float = 0.999
     prev: Increments = field(default_factory=Increments.zero)
-    innovations: list[Innovation] = field(default_factory=list)
+    innovations: History[Innovation] = field(default_factory=History)  # every update's record, in order
     imu_gaps: int = 0
     covariance_repairs: int = 0  # predictions whose covariance was repaired (:meth:`_healthy`)
     aug: list[AugBlock] = field(default_factory=list, init=False)  # states after the 15 core ones (Eskf.add_block)
@@ -310,9 +313,8 @@ class Eskf:
         return update_counts(self.innovations)
 
     def _record(self, kind: str, r: np.ndarray, S: np.ndarray, nis: float, accepted: bool) -> Innovation:
-        rec = Innovation(kind, self.t_s, r, S, nis, accepted)
-        self.innovations.append(rec)
-        return rec
+        self.innovations.append(Innovation(kind, self.t_s, r, None, nis, accepted))
+        return Innovation(kind, self.t_s, r, S, nis, accepted)
 
     def update(self, r: np.ndarray, H: np.ndarray, R: np.ndarray, kind: str, gate: bool = True) -> Innovation:
         """Gate, Joseph-form update, inject, reset (docs/design.md 3.3; P31-P33), by the compiled
