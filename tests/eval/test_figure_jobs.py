@@ -65,14 +65,15 @@ def test_default_workers_is_between_one_and_the_cap():
     assert 1 <= default_workers() <= 4
 
 
-def test_a_process_with_other_threads_draws_alone():
+@pytest.mark.parametrize("daemon", [False, True])
+def test_a_process_with_another_thread_draws_alone_unless_a_daemon(daemon):
     import threading
 
     stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
+    other = threading.Thread(target=stop.wait, daemon=daemon)
     other.start()
     try:
-        assert default_workers() == 1
+        assert (default_workers() == 1) != daemon or os.cpu_count() == 1
     finally:
         stop.set()
         other.join()

@@ -39,9 +39,10 @@ class FigureJob:
 
 def default_workers() -> int:
     """Processes to draw on: the CPUs this process may run on, at most :data:`MAX_WORKERS`; 1 in a
-    process with other Python threads (a fork copies only the calling one, and no lock another
-    holds would ever be released in the child)."""
-    if threading.active_count() > 1:
+    process with another thread that is not a daemon (a server's, a scheduler's): a fork copies
+    only the calling thread, and a lock another one holds would never be released in the child.
+    A daemon thread (tqdm's monitor, asleep between progress bars) does not stop the fork."""
+    if any(t is not threading.current_thread() and not t.daemon for t in threading.enumerate()):
         return 1
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(MAX_WORKERS, cpus))

@@ -18,6 +18,7 @@ import yaml
 
 from ..errors import InputError
 from ..geometry import quats_to_rots, rots_to_rpy
+from ..io.asl_yaml import SAFE_LOADER
 from ..io.atomic import atomic_write_text
 from ..io.output_folder import MARKER, final_name
 from ..io.trajectory import Trajectory
@@ -236,7 +237,7 @@ def build_context(run_dir: str | Path, workers: int | None = None) -> dict:
     metrics = read_json(run_dir / "metrics.json") if (run_dir / "metrics.json").exists() else None
     config_path = run_dir / "config.yaml"
     config_text = config_path.read_text() if config_path.exists() else None
-    config = yaml.safe_load(config_text) if config_text else None
+    config = yaml.load(config_text, Loader=SAFE_LOADER) if config_text else None  # libyaml's safe loader
     gate = _find_key(config, "gate_probability") or DEFAULT_GATE_PROBABILITY
 
     traj_fig = FigureJob(plots.trajectory_figure, (est.p, gt.p if gt is not None else None), cost=3.5)
