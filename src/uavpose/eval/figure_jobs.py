@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -66,9 +67,14 @@ def shares(costs: Sequence[float], n: int) -> list[list[int]]:
 
 
 def _child_draws(jobs: Sequence[FigureJob], indices: list[int], conn: Connection) -> None:
-    """In a forked child: draw ``indices`` and send their PNGs, one per line."""
-    conn.send_bytes("\n".join(draw(jobs[i]) for i in indices).encode("ascii"))
-    conn.close()
+    """In a forked child: draw ``indices`` and send their PNGs, one per line; on an error exit 1
+    quietly (the parent draws them again and raises it)."""
+    try:
+        conn.send_bytes("\n".join(draw(jobs[i]) for i in indices).encode("ascii"))
+    except Exception:  # noqa: BLE001  (shown by the parent's own draw)
+        sys.exit(1)
+    finally:
+        conn.close()
 
 
 def _fork_share(jobs: Sequence[FigureJob], indices: list[int]) -> tuple[BaseProcess, Connection]:

@@ -193,7 +193,7 @@ def _innovation_sections(run_dir: Path, gate_probability: float) -> list[dict]:
         rows = [[k, v["dof"], v["n"], v["accepted"], v["gated"], f"{v.get('mean_nis', float('nan')):.3f}",
                  "–" if "bounds" not in v else f"[{v['bounds'][0]:.3f}, {v['bounds'][1]:.3f}]"] for k, v in summary.items()]
         nis_sec = _section("innovations", "Innovations and NIS",
-                           images=[FigureJob(plots.nis_figure, (innov, gate_probability), cost=1.2 * len(summary))],
+                           images=[FigureJob(plots.nis_figure, (innov, gate_probability), cost=1.5 * len(summary))],
                            tables=[{"head": ["type", "dof", "updates", "accepted", "gated", "mean NIS (accepted)", "95% bounds (χ² cut at the gate)"], "rows": rows}],
                            note=f"Gate lines at χ²(dof) quantile {gate_probability}.")
     if innov is None and counts is None:
