@@ -16,7 +16,9 @@ Measures, within one run so the ratios mean something on a shared machine:
   cached on disk: a second run compiles nothing, tests/filter/test_numba_cache.py);
 - memory: the peak RSS of a long simulated flight (``--flight-s``, 600 s by default, 3600 for a
   whole hour) through the pipeline in a fresh process, per hour of flight, and what the result
-  holds (the pipeline keeps every output state in memory: one row per IMU sample).
+  holds (the pipeline keeps every output state in memory: one row per IMU sample); and the same
+  flight, read from disk, through the streaming estimator (``uavpose.online``, as a live run: each
+  output sent on), its peak RSS and its growth per hour.
 Pinned to one core when the OS allows it (run: ``python benchmarks/filter_steps.py``).
 """
 
@@ -26,9 +28,11 @@ import argparse
 import dataclasses
 import logging
 import os
+import pickle
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -194,17 +198,16 @@ def memory(flight_s: float) -> None:
           + f" (of {sum(parts.values()):.0f}; every output row is kept: states, sigma, the INS-alone twin)")
 
 
-def streaming_memory_child(flight_s: float) -> None:
-    """In a fresh process: ``flight_s`` of simulated paper-outdoor flight through the streaming
-    estimator, every IMU sample's output taken and dropped (as a live run sends it on), the peak
-    RSS before and after, and the RSS growth over the second half (read by :func:`memory`)."""
+def streaming_memory_child(path: str) -> None:
+    """In a fresh process: the recording pickled at ``path`` (no truth: a live run has none) through
+    the streaming estimator, every IMU sample's output taken and dropped (as a live run sends it
+    on); prints the RSS before the run and its peak, the RSS half-way and at the end (read by
+    :func:`streaming_memory`). Nothing runs before it: numba's cached code loads on first use."""
     from uavpose.online import arrival_order, start_online
 
     logging.disable(logging.WARNING)
-    run_pipeline(simulate("paper-outdoor", 0))  # numba's code loaded and the caches warm: not per flight
-    cfg = default_config("paper-outdoor")
-    ds = simulate("paper-outdoor", 0, dataclasses.replace(cfg, trajectory=dataclasses.replace(cfg.trajectory,
-                                                                                               duration_s=flight_s)))
+    with open(path, "rb") as f:
+        ds = pickle.load(f)
     before = _rss_mb("VmRSS")
     _reset_peak_rss()
     t0 = time.perf_counter()
@@ -228,15 +231,26 @@ def streaming_memory_child(flight_s: float) -> None:
 
 
 def streaming_memory(flight_s: float) -> None:
-    out = subprocess.run([sys.executable, __file__, "--streaming-memory-child", str(flight_s)], capture_output=True,
-                         text=True, check=True).stdout.split()
+    """The streaming estimator's memory over a ``flight_s`` simulated flight, in a fresh process
+    that reads the recording from disk (simulated here first)."""
+    cfg = default_config("paper-outdoor")
+    ds = simulate("paper-outdoor", 0, dataclasses.replace(cfg, trajectory=dataclasses.replace(cfg.trajectory,
+                                                                                               duration_s=flight_s)))
+    data = sum(_nbytes(getattr(ds, f.name)) for f in dataclasses.fields(ds) if f.name != "truth") / 2**20
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "recording.pickle")
+        with open(path, "wb") as f:
+            pickle.dump(dataclasses.replace(ds, truth=None), f)
+        del ds
+        out = subprocess.run([sys.executable, __file__, "--streaming-memory-child", path], capture_output=True,
+                             text=True, check=True).stdout.split()
     before, peak, wall, n_out, rss_half, rss_end = (float(v) for v in out[:6])
     per_h = 3600.0 / flight_s
-    print(f"memory, streaming (uavpose.online, outputs sent on, not kept), a {flight_s:.0f} s flight "
-          f"({n_out:,.0f} outputs; {n_out / wall:,.0f}/s) in a fresh process: peak RSS {peak:.0f} MB, {before:.0f} MB "
-          f"of it before the run (the simulated data included); the run adds {peak - before:.0f} MB: "
-          f"{(peak - before) * per_h:.0f} MB per hour of flight, {(rss_end - rss_half) * 2 * per_h:.0f} MB per hour "
-          f"from the second half's growth")
+    print(f"memory, streaming (uavpose.online; each output sent on, not kept), a {flight_s:.0f} s flight read from disk "
+          f"({n_out:,.0f} outputs, {n_out / wall:,.0f}/s) in a fresh process: peak RSS {peak:.0f} MB; {before:.0f} MB "
+          f"before the run (imports and the recording's {data:.0f} MB of arrays); the run adds {peak - before:.0f} MB "
+          f"({(peak - before) * per_h:.0f} MB per hour of flight); over the second half the RSS changed by "
+          f"{rss_end - rss_half:+.0f} MB ({(rss_end - rss_half) * 2 * per_h:+.0f} MB per hour)")
 
 
 STARTUP = """
@@ -266,7 +280,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flight-s", type=float, default=600.0, help="the memory run's flight [s] (3600: a whole hour)")
     ap.add_argument("--memory-child", type=float, help=argparse.SUPPRESS)
-    ap.add_argument("--streaming-memory-child", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--streaming-memory-child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
