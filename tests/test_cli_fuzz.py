@@ -384,7 +384,7 @@ def test_the_harness_reports_a_hang_and_a_foreign_exception(workspace, monkeypat
 def test_the_harness_refuses_a_write_into_the_inputs(workspace, monkeypatch):
     """``report`` writes RUN_DIR/report.html: given an input folder, with the drawing stubbed to
     return, it changes the inputs, and the case fails."""
-    monkeypatch.setattr(uavpose.eval.report, "build_context", lambda run_dir: {})
+    monkeypatch.setattr(uavpose.eval.report, "build_context", lambda run_dir, workers=None: {})
     monkeypatch.setattr(uavpose.eval.report, "render_report", lambda context: "<html></html>")
     case = Case("report", ["report", "../../../inputs/frames"], NO_CONFIG)
     with pytest.raises(AssertionError, match="an input changed"):
