@@ -77,3 +77,14 @@ def test_a_process_with_another_thread_draws_alone_unless_a_daemon(daemon):
     finally:
         stop.set()
         other.join()
+
+
+def draw_in_a_pool_worker(seed: int) -> list[str]:
+    return draw_all([job(seed), job(seed + 1)], workers=2)
+
+
+def test_a_daemonic_pool_worker_draws_alone():
+    import multiprocessing
+
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply(draw_in_a_pool_worker, (0,)) == [draw(job(0)), draw(job(1))]

@@ -101,9 +101,11 @@ def _collect(child: BaseProcess, receiver: Connection, expected: int) -> list[st
 
 def draw_all(jobs: Sequence[FigureJob], workers: int | None = None) -> list[str]:
     """Every job's base64 PNG, in order; on ``workers`` processes (default
-    :func:`default_workers`); on this one alone when that is 1 or the platform cannot fork."""
+    :func:`default_workers`); on this one alone when that is 1, the platform cannot fork or this
+    process is a daemon."""
     n = min(default_workers() if workers is None else workers, len(jobs))
-    if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    daemon = multiprocessing.current_process().daemon  # a multiprocessing.Pool's worker: no children allowed
+    if n < 2 or daemon or "fork" not in multiprocessing.get_all_start_methods():
         return [draw(job) for job in jobs]
     plots.load_matplotlib()  # once here, not in every child
     mine, *theirs = shares([job.cost for job in jobs], n)
