@@ -66,8 +66,9 @@ def grid(fig: Figure, nrows: int, ncols: int, margins_in: tuple[float, float, fl
 def png_base64(fig: Figure) -> str:
     """The figure as a base64-encoded PNG (ASCII text) at its own dpi; the one draw of the figure.
 
-    The pixels are ``savefig``'s; stored as RGB (the figure is opaque) with zlib level 1: a third
-    of the encoding time of savefig's RGBA at level 6, for files about as large."""
+    The pixels are ``savefig``'s; stored as RGB (the figure is opaque) with zlib level 1: about
+    0.6 of the encoding time of savefig's RGBA at level 6 (12 against 20 ms for 880 x 496 px), for
+    files a few percent larger."""
     from PIL import Image
 
     fig.canvas.draw()
@@ -176,7 +177,7 @@ WIDE_LOG_DECADES = 3.0  # a log axis spanning more decades has minor ticks at de
 def plain_log_label(label: str) -> str:
     """A log axis label of matplotlib's mathtext form (``$\\mathdefault{2\\times10^{-3}}$``) as
     plain text with Unicode superscripts (``2×10⁻³``): drawn as text, not parsed as mathtext (the
-    parse, redone for every figure, was a third of the NIS figure's time)."""
+    parse is cached per renderer, so redone for every figure: about 0.1 s of the NIS figure's 0.5)."""
     if not (label.startswith("$\\mathdefault{") and label.endswith("}$")):
         return label
     body = label[len("$\\mathdefault{"):-2].replace("\\times", "×")
