@@ -11,6 +11,7 @@ import sys
 import threading
 from pathlib import Path
 
+from .app.options import worker_count
 from .errors import ConfigError, UavposeError
 
 
@@ -45,7 +46,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise ConfigError("demo: --slow-error map is a VO emulator setting; it does not go with --vo-frontend")
     cfg = frontend_demo_config() if args.vo_frontend else map_demo_config() if args.slow_error == "map" else DemoConfig()
     with _progress(len(seeds), "seeds") as bar:
-        result = run_demo(seeds, out, cfg, progress=lambda _s: bar.update(1), overwrite=args.overwrite)
+        result = run_demo(seeds, out, cfg, progress=lambda _s: bar.update(1), overwrite=args.overwrite,
+                          workers=args.workers)
     m = result.get("mean", result)
     title = f"paper-outdoor, seed {seeds[0]}" if len(seeds) == 1 else f"paper-outdoor, mean over seeds {seeds[0]}-{seeds[-1]}"
     vo_label = "VO front end (uavpose.vo on rendered frames)" if args.vo_frontend else "VO emulator"
@@ -216,6 +218,8 @@ def _add_demo(sub) -> None:
                    help="the VO emulator's errors: the slow error turning with the camera (default), or 'map': "
                         "built up in the map and a smooth along-track error, the filter told so (the matched "
                         "model of the consistency check)")
+    d.add_argument("--workers", type=worker_count,
+                   help="processes for several seeds, each seed whole in one (default: this machine's cores)")
     d.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     d.set_defaults(func=cmd_demo)
 

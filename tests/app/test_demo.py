@@ -212,3 +212,19 @@ def test_a_white_along_track_error_is_what_an_ekf_cannot_match(monkeypatch):
     assert vo["mean_inside"], vo
     assert vo["gated"] <= 0.002 * (vo["accepted"] + vo["gated"]), vo
     assert vo["over_runs"]["fraction_inside"] >= 0.93, vo["over_runs"]
+
+
+def test_seeds_on_a_pool_give_the_serial_results_in_order(tmp_path):
+    """Several seeds on two spawned processes: each seed's scores and run folder are those of the
+    seeds run one after another, in seed order (short flights: the cheap case)."""
+    from uavpose.app.demo import map_demo_config
+    from uavpose.app.scoring import for_json
+
+    cfg = map_demo_config("short-flight")
+    serial = run_demo([2, 0, 1], None, cfg, report=False, workers=1)
+    done = []
+    pooled = run_demo([2, 0, 1], tmp_path / "out", cfg, progress=done.append, report=False, workers=2)
+    assert done == [2, 0, 1] and [m["seed"] for m in pooled["seeds"]] == [2, 0, 1]
+    assert json.dumps(for_json(pooled), sort_keys=True) == json.dumps(for_json(serial), sort_keys=True)
+    written = sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith("."))  # not uavpose's mark
+    assert written == ["config.yaml", "metrics.json", "seed_00", "seed_01", "seed_02"]

@@ -202,7 +202,7 @@ def test_cli_simulate_images_and_demo_flags_are_wired(tmp_path, monkeypatch, cap
     assert cli.main(["simulate", "short-flight", "--out", str(tmp_path / "s"), "--images"]) == 0
     assert calls["sim"][0] == "sim-short-flight-seed0" and "3 rendered frames" in capsys.readouterr().out
 
-    def fake_run_demo(seeds, out, cfg, progress=None, overwrite=False):
+    def fake_run_demo(seeds, out, cfg, progress=None, overwrite=False, workers=None):
         calls["demo"] = cfg
         raise InputError("stop here")
 

@@ -7,16 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-
-
-def _workers(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}")
-    return n
+from .options import worker_count
 
 
 def add_batch(sub) -> None:
@@ -25,7 +16,7 @@ def add_batch(sub) -> None:
     b.add_argument("--out", required=True, help="batch folder (runs/, results.parquet, results.csv, batch_report.html); "
                    "a re-run skips the tasks already complete")
     b.add_argument("--address", help="an existing Ray cluster: auto, HOST:PORT or ray://HOST:PORT (default: a local Ray)")
-    b.add_argument("--workers", type=_workers, help="tasks at once (default: this machine's cores)")
+    b.add_argument("--workers", type=worker_count, help="tasks at once (default: this machine's cores)")
     b.add_argument("--engine", default="auto",
                    help="auto, ray or process: Ray, or a local process pool (auto: Ray when installed)")
     b.set_defaults(func=cmd_batch)

@@ -5,6 +5,8 @@ never prints."""
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,7 +92,7 @@ def write_seed_folder(d: Path, ds: Dataset, res: RunResult, m: dict, cfg: "DemoC
 
 
 def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = None, progress=None, report: bool = True,
-             overwrite: bool = False) -> dict:
+             overwrite: bool = False, workers: int | None = None) -> dict:
     """Simulate and run every seed; write the run folder(s) when ``out_dir`` is given.
 
     One seed: ``out_dir/`` holds the run folder (trajectory.tum, metrics.json, config.yaml,
@@ -101,29 +103,63 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
     instead of the emulator, and metrics.json gets a ``vo_frontend`` block (VO-alone Sim(3) ATE).
     ``out_dir`` is written as one output folder (:func:`uavpose.io.output_folder.output_folder`):
     an existing one is replaced only with ``overwrite``, and only when uavpose wrote it.
+    Several seeds run on ``workers`` processes (default: one per CPU this process may use, at most
+    one per seed; :func:`seed_workers`), each seed whole in one of them: the same results as one
+    after another, in seed order.
     """
     if out_dir is None:
-        return _run_seeds(seeds, None, cfg or DemoConfig(), progress, report)
+        return _run_seeds(seeds, None, cfg or DemoConfig(), progress, report, workers)
     with output_folder(out_dir, overwrite=overwrite) as tmp:
-        return _run_seeds(seeds, tmp, cfg or DemoConfig(), progress, report)
+        return _run_seeds(seeds, tmp, cfg or DemoConfig(), progress, report, workers)
 
 
-def _run_seeds(seeds: list[int], out_dir: Path | None, cfg: DemoConfig, progress, report: bool) -> dict:
+def seed_workers(n_seeds: int, workers: int | None = None) -> int:
+    """Processes for ``n_seeds`` seeds: ``workers``, else the CPUs this process may use; at most one per seed."""
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(int(workers), n_seeds))
+
+
+def run_seed(seed: int, out_dir: Path | None, cfg: DemoConfig, report: bool, own_folder: bool) -> dict:
+    """One seed: simulate, fuse, score; its run folder in ``out_dir`` (``seed_NN`` below it with
+    ``own_folder``) when ``out_dir`` is given. Returns its scores."""
+    ds = simulate(cfg.scenario, seed, cfg.sim)
+    fe = None
+    if cfg.vo_frontend:  # rendered frames -> uavpose.vo -> the dataset's VO
+        ds, fe = frontend_dataset(ds, cfg.frontend)
+    res = run_pipeline(ds, cfg.estimator)
+    m = simulation_scores(ds, res)
+    if fe is not None:
+        m["vo_frontend"] = frontend_metrics(fe)
+    m["seed"] = seed
+    if out_dir is not None:
+        write_seed_folder(Path(out_dir) / f"seed_{seed:02d}" if own_folder else Path(out_dir), ds, res, m, cfg,
+                          report=report)
+    return m
+
+
+def _seed_results(seeds: list[int], out_dir: Path | None, cfg: DemoConfig, report: bool, workers: int | None):
+    """Each seed's scores, in seed order, as it finishes: here, or on a pool of processes
+    (spawned: nothing forked from a process that may hold threads; its workers are daemons, so
+    each report draws its figures in its worker alone)."""
+    tasks = [(seed, out_dir, cfg, report, len(seeds) > 1) for seed in seeds]
+    n = seed_workers(len(seeds), workers)
+    if n == 1:
+        yield from (run_seed(*t) for t in tasks)
+        return
+    with multiprocessing.get_context("spawn").Pool(n) as pool:
+        yield from pool.imap(_run_seed_task, tasks)
+
+
+def _run_seed_task(task: tuple) -> dict:
+    return run_seed(*task)
+
+
+def _run_seeds(seeds: list[int], out_dir: Path | None, cfg: DemoConfig, progress, report: bool,
+               workers: int | None = None) -> dict:
     per_seed = []
-    for seed in seeds:
-        ds = simulate(cfg.scenario, seed, cfg.sim)
-        fe = None
-        if cfg.vo_frontend:  # rendered frames -> uavpose.vo -> the dataset's VO
-            ds, fe = frontend_dataset(ds, cfg.frontend)
-        res = run_pipeline(ds, cfg.estimator)
-        m = simulation_scores(ds, res)
-        if fe is not None:
-            m["vo_frontend"] = frontend_metrics(fe)
-        m["seed"] = seed
+    for seed, m in zip(seeds, _seed_results(seeds, out_dir, cfg, report, workers)):
         per_seed.append(m)
-        if out_dir is not None:
-            d = Path(out_dir) if len(seeds) == 1 else Path(out_dir) / f"seed_{seed:02d}"
-            write_seed_folder(d, ds, res, m, cfg, report=report)
         if progress is not None:
             progress(seed)
     if len(seeds) == 1:

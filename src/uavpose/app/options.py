@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 from pathlib import Path
@@ -10,6 +11,17 @@ from pathlib import Path
 from ..errors import UavposeError
 
 MAX_SEEDS = 10_000  # seeds in one demo call (about a day of runs): more is a typing mistake, not a study
+
+
+def worker_count(text: str) -> int:
+    """``--workers``: a whole number >= 1 (an argparse type: its error names the option)."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}")
+    return n
 
 
 def seed_list(seed: int, seeds: str | None) -> list[int]:
