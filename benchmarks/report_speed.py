@@ -7,7 +7,7 @@ timed from the call that builds it to its base64 PNG (``plots.png_base64``); "re
 is the rest of ``build_context``. The imports of the report module and of matplotlib (which the
 figures import when the first is drawn) are timed once, in this process, before the runs. The
 fastest of ``--repeat`` runs is printed; ``--repeat 1`` keeps a fresh process's first-draw costs
-(fonts, mathtext, a cold interpreter), about 1.5 times the warm figures here. ``--cpu`` times CPU
+(fonts, a cold interpreter), a few percent of CPU over the warm figures here. ``--cpu`` times CPU
 seconds of this process instead of wall seconds (on a shared machine). A script, not a test: it
 asserts nothing. The per-figure times are of reports drawn on this process alone (``workers=1``);
 then the totals of reports drawn on ``--workers`` processes (default: the report's own choice,
