@@ -25,17 +25,18 @@ import logging
 import math
 import re
 from dataclasses import asdict, dataclass
-from decimal import Decimal, InvalidOperation
+from decimal import InvalidOperation
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .stamps import parse_ns, stamp_ns
+from .table_arrow import parse_clean_rows
 
 log = logging.getLogger(__name__)
 
 MAX_BAD_FRACTION = 0.01  # malformed + backwards rows tolerated, as a fraction of the rows [-]
-_MAX_ABS_NS = 2**62  # stamps beyond this (~146 years) are corrupt [ns]
 _UNIT_RE = re.compile(r"\[([^\]]*)\]")
 
 
@@ -93,23 +94,6 @@ class Table:
             return None
 
 
-def parse_ns(text: str, time_unit: str) -> int:
-    """Exact int64 nanoseconds from a decimal string in ``ns`` or ``s`` (``1.5e-01`` accepted)."""
-    text = text.strip()
-    if time_unit == "ns" and text.lstrip("-").isdigit():
-        value = int(text)
-    else:
-        d = Decimal(text)
-        if not d.is_finite():
-            raise ValueError(f"non-finite time {text!r}")
-        if d.adjusted() > 30:  # before int(): '1e58555392' (one flipped byte) has 58 million digits, minutes to make
-            raise ValueError(f"time {text!r} out of range")
-        value = int((d * 1_000_000_000 if time_unit == "s" else d).to_integral_value())
-    if abs(value) > _MAX_ABS_NS:
-        raise ValueError(f"time {text!r} out of range")
-    return value
-
-
 def split_header(line: str, sep: str | None) -> tuple[list[str], list[str]]:
     """Column names and bracketed units of a header line such as ``#timestamp [ns],w_x [rad s^-1]``."""
     fields = [f.strip() for f in line.lstrip("#").split(sep)]
@@ -145,25 +129,31 @@ def read_table(path: str | Path, ncols: int | tuple[int, ...] | None, sep: str |
     comments: list[str] = []
     header: list[str] = []
     units: list[str] = []
-    rows: list[tuple[int, list[str]]] = []
+    texts: list[str] = []  # the data lines, stripped
+    line_nos: list[int] = []
     for i, raw in enumerate(_lines(path), start=1):
         text = raw.strip()
         if not text:
             continue
         if text.startswith("#"):
             comments.append(text[1:].strip())
-            if not rows and (sep is None or sep in text):
+            if not texts and (sep is None or sep in text):
                 header, units = split_header(text, sep)
             continue
-        if not rows and not header and _looks_like_header(text.split(sep)[0]):
+        if not texts and not header and _looks_like_header(text.split(sep)[0]):
             header, units = split_header(text, sep)
             continue
-        rows.append((i, text.split(sep)))
+        texts.append(text)
+        line_nos.append(i)
     if ncols is None:
-        ncols = len(header) if len(header) > 1 else (len(rows[0][1]) if rows else 1)
+        ncols = len(header) if len(header) > 1 else (len(texts[0].split(sep)) if texts else 1)
     allowed = (ncols,) if isinstance(ncols, int) else tuple(ncols)
     width = max(allowed)
-    report = ReadReport(rows=len(rows))
+    report = ReadReport(rows=len(texts))
+    fast = parse_clean_rows(texts, width, sep, time_unit, nan_ok)
+    if fast is not None:
+        return Table(path, header, units, comments, *fast, np.array(line_nos, dtype=np.int64), report)
+    rows = [(i, text.split(sep)) for i, text in zip(line_nos, texts)]
     fast = _parse_rows_at_once(rows, allowed, width, time_unit, nan_ok)
     if fast is not None:
         return Table(path, header, units, comments, *fast, report)
@@ -182,18 +172,6 @@ def read_table(path: str | Path, ncols: int | tuple[int, ...] | None, sep: str |
                  np.array(n_list, dtype=np.int64), report)
 
 
-def _stamp_ns(text: str, time_unit: str) -> int:
-    """:func:`parse_ns`, with a short way for plain decimal seconds (``1403715276.762142976``:
-    ASCII digits, at most 9 decimals), which is exact integer arithmetic as Decimal's is."""
-    whole, dot, frac = text.partition(".")
-    if (time_unit == "s" and 0 < len(whole) <= 12 and len(frac) <= 9 and whole.isascii() and whole.isdigit()
-            and (frac.isascii() and frac.isdigit() if frac else not dot)):
-        value = int(whole) * 1_000_000_000 + (int(frac.ljust(9, "0")) if frac else 0)
-        if value <= _MAX_ABS_NS:
-            return value
-    return parse_ns(text, time_unit)
-
-
 def _parse_rows_at_once(rows: list[tuple[int, list[str]]], allowed: tuple[int, ...], width: int, time_unit: str,
                         nan_ok: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(t_ns, values, line_no) of rows that all have ``width`` fields, all parse and are finite
@@ -203,7 +181,7 @@ def _parse_rows_at_once(rows: list[tuple[int, list[str]]], allowed: tuple[int, .
         return None
     try:
         values = np.array([f[1:] for _, f in rows], dtype=float).reshape(len(rows), width - 1)
-        t_ns = np.array([_stamp_ns(f[0], time_unit) for _, f in rows], dtype=np.int64)
+        t_ns = np.array([stamp_ns(f[0], time_unit) for _, f in rows], dtype=np.int64)
     except (ValueError, ArithmeticError, InvalidOperation, OverflowError):
         return None
     strict = np.setdiff1d(np.arange(width - 1), np.array(nan_ok, dtype=int))
