@@ -42,14 +42,18 @@ def profile(knots: tuple[tuple[float, float], ...], t: np.ndarray, name: str) ->
     val = np.full_like(t, k_v[0])
     d1 = np.zeros_like(t)
     d2 = np.zeros_like(t)
-    for i in range(len(k_t) - 1):
-        span = k_t[i + 1] - k_t[i]
-        step = k_v[i + 1] - k_v[i]
-        s, s1, s2 = smoothstep((t - k_t[i]) / span)
-        inside = t > k_t[i]
-        val = np.where(inside, k_v[i] + step * s, val)
-        d1 = np.where(inside & (t < k_t[i + 1]), step * s1 / span, d1)
-        d2 = np.where(inside & (t < k_t[i + 1]), step * s2 / span**2, d2)
+    if len(k_t) < 2:
+        return val, d1, d2
+    seg = np.minimum(np.searchsorted(k_t, t, side="left") - 1, len(k_t) - 2)  # t in (k_t[j], k_t[j + 1]]: j
+    after = seg >= 0  # after the first knot (past the last: the last segment, its S clipped to 1)
+    j = seg[after]
+    span = (k_t[1:] - k_t[:-1])[j]
+    step = (k_v[1:] - k_v[:-1])[j]
+    s, s1, s2 = smoothstep((t[after] - k_t[j]) / span)
+    val[after] = k_v[j] + step * s
+    moving = t[after] < k_t[j + 1]
+    d1[after] = np.where(moving, step * s1 / span, 0.0)
+    d2[after] = np.where(moving, step * s2 / span**2, 0.0)
     return val, d1, d2
 
 
