@@ -67,7 +67,7 @@ QUICK_CASES = 300
 SLOW_CASES = 10_000
 
 # The work each subcommand does once its checks passed: (module, attribute) replaced by a stub.
-WORK = [(uavpose.app.demo, "simulate"), (uavpose.sim.scenarios, "simulate"), (uavpose.vo.run, "run_vo"),
+WORK = [(uavpose.app.demo, "simulate"), (uavpose.app.demo, "seed_workers"), (uavpose.sim.scenarios, "simulate"), (uavpose.vo.run, "run_vo"),
         (uavpose.app.run, "run_pipeline"), (uavpose.vo.images, "vo_from_images"),
         (uavpose.app.augment, "augmented_dataset"), (uavpose.eval.report, "build_context"),
         (uavpose.eval.compare, "associate_trajectories"), (uavpose.eval.attitude, "associate_trajectories"),

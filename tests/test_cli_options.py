@@ -158,3 +158,12 @@ def test_eval_attitude_only_checks_its_options_as_eval_does(tum, tmp_path, monke
     base = ["eval", str(tum), "--gt", str(tum), "--attitude-only"]
     assert "--max-gap: expected a finite number > 0" in _refused(base + ["--max-gap", "nan"], capsys)
     assert "is the input" in _refused(base + ["--json", str(tum)], capsys)  # was overwritten
+
+
+def test_live_refuses_an_empty_log_path_not_a_default_name(capsys, monkeypatch):
+    """``--log ''`` was taken as no --log (a default file name): refused like ``--out ''``."""
+    import uavpose.app.live
+
+    monkeypatch.setattr(uavpose.app.live, "open_connection", _never)
+    msg = _refused(["live", "--mavlink", "udpin:127.0.0.1:14540", "--log", ""], capsys)
+    assert msg == "uavpose: error: --log: an empty path"

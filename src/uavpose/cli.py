@@ -219,7 +219,7 @@ def _add_demo(sub) -> None:
                         "built up in the map and a smooth along-track error, the filter told so (the matched "
                         "model of the consistency check)")
     d.add_argument("--workers", type=worker_count,
-                   help="processes for several seeds, each seed whole in one (default: this machine's cores)")
+                   help="processes for several seeds, each seed whole in one (default: this machine's cores; the front end: 1)")
     d.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     d.set_defaults(func=cmd_demo)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import os
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -103,9 +104,10 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
     instead of the emulator, and metrics.json gets a ``vo_frontend`` block (VO-alone Sim(3) ATE).
     ``out_dir`` is written as one output folder (:func:`uavpose.io.output_folder.output_folder`):
     an existing one is replaced only with ``overwrite``, and only when uavpose wrote it.
-    Several seeds run on ``workers`` processes (default: one per CPU this process may use, at most
-    one per seed; :func:`seed_workers`), each seed whole in one of them: the same results as one
-    after another, in seed order.
+    Several seeds run on ``workers`` forked processes (default: one per CPU this process may use,
+    at most one per seed; :func:`seed_workers`), each seed whole in one of them: the same results
+    as one after another, in seed order. The front end's seeds run here, one after another (OpenCV
+    keeps threads of its own, which a fork does not copy).
     """
     if out_dir is None:
         return _run_seeds(seeds, None, cfg or DemoConfig(), progress, report, workers)
@@ -114,9 +116,15 @@ def run_demo(seeds: list[int], out_dir: Path | None, cfg: DemoConfig | None = No
 
 
 def seed_workers(n_seeds: int, workers: int | None = None) -> int:
-    """Processes for ``n_seeds`` seeds: ``workers``, else the CPUs this process may use; at most one per seed."""
+    """Processes for ``n_seeds`` seeds: ``workers``, else the CPUs this process may use; at most
+    one per seed; 1 where a fork is not possible or not safe (another thread that is not a daemon,
+    a server's or a scheduler's: a fork copies only this one, and a lock it held would never be
+    released in the child)."""
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    others = any(t is not threading.current_thread() and not t.daemon for t in threading.enumerate())
+    if others or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
     return max(1, min(int(workers), n_seeds))
 
 
@@ -139,15 +147,15 @@ def run_seed(seed: int, out_dir: Path | None, cfg: DemoConfig, report: bool, own
 
 
 def _seed_results(seeds: list[int], out_dir: Path | None, cfg: DemoConfig, report: bool, workers: int | None):
-    """Each seed's scores, in seed order, as it finishes: here, or on a pool of processes
-    (spawned: nothing forked from a process that may hold threads; its workers are daemons, so
+    """Each seed's scores, in seed order, as it finishes: here, or on a pool of forked processes
+    (the code and data inherited, no script run again as spawn would; its workers are daemons, so
     each report draws its figures in its worker alone)."""
     tasks = [(seed, out_dir, cfg, report, len(seeds) > 1) for seed in seeds]
-    n = seed_workers(len(seeds), workers)
+    n = 1 if cfg.vo_frontend else seed_workers(len(seeds), workers)  # OpenCV's own threads: not forked
     if n == 1:
         yield from (run_seed(*t) for t in tasks)
         return
-    with multiprocessing.get_context("spawn").Pool(n) as pool:
+    with multiprocessing.get_context("fork").Pool(n) as pool:
         yield from pool.imap(_run_seed_task, tasks)
 
 

@@ -123,6 +123,8 @@ def live_checks(args: argparse.Namespace):
         from .run import read_calibration
 
         calib = read_calibration(args.calib)
+    if args.log == "":
+        raise InputError("--log: an empty path")
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     log = args.log or (f"{args.out.rstrip('/')}.messages-{stamp}.tlog" if args.out else f"uavpose-live-{stamp}.tlog")
     log_path = _new_file("--log", log, inputs)
