@@ -249,8 +249,8 @@ def streaming_memory(flight_s: float) -> None:
     print(f"memory, streaming (uavpose.online; each output sent on, not kept), a {flight_s:.0f} s flight read from disk "
           f"({n_out:,.0f} outputs, {n_out / wall:,.0f}/s) in a fresh process: peak RSS {peak:.0f} MB; {before:.0f} MB "
           f"before the run (imports and the recording's {data:.0f} MB of arrays); the run adds {peak - before:.0f} MB "
-          f"({(peak - before) * per_h:.0f} MB per hour of flight); over the second half the RSS changed by "
-          f"{rss_end - rss_half:+.0f} MB ({(rss_end - rss_half) * 2 * per_h:+.0f} MB per hour)")
+          f"at its peak (numba's code loaded on first use included); over the second half the RSS changed by "
+          f"{rss_end - rss_half:+.0f} MB: {(rss_end - rss_half) * 2 * per_h:+.0f} MB per hour of flight")
 
 
 STARTUP = """
