@@ -204,6 +204,7 @@ def streaming_memory_child(path: str) -> None:
     on); prints the RSS before the run and its peak, the RSS half-way and at the end (read by
     :func:`streaming_memory`). Nothing runs before it: numba's cached code loads on first use."""
     from uavpose.online import arrival_order, start_online
+    from uavpose.online.feed import push_sample
 
     logging.disable(logging.WARNING)
     with open(path, "rb") as f:
@@ -213,17 +214,9 @@ def streaming_memory_child(path: str) -> None:
     t0 = time.perf_counter()
     online = start_online(ds)
     _, code, row = arrival_order(ds, online.t_s)
-    imu, rng, vo, mag = ds.imu, ds.range, ds.vo, ds.mag
     half, rss_half, n_out = len(code) // 2, 0.0, 0
     for j, (c, i) in enumerate(zip(code.tolist(), row.tolist())):
-        if c == 0:
-            n_out += online.push_imu(imu.t_s[i], imu.gyro_rad_s[i], imu.acc_m_s2[i]) is not None
-        elif c == 1:
-            online.push_range(rng.t_s[i], rng.range_m[i])
-        elif c == 2:
-            online.push_vo(vo.t_s[i], vo.p_VC[i], vo.q_VC[i], int(vo.segment[i]))
-        else:
-            online.push_mag(mag.t_s[i], mag.field_B[i])
+        n_out += push_sample(online, ds, c, i) is not None  # the output dropped: sent on, in a live run
         if j == half:
             rss_half = _rss_mb("VmRSS")
     online.finish()

@@ -138,8 +138,7 @@ class Eskf:
         self._max_gap_s = self.imu.max_gap_periods / self.imu.rate_hz
         self._gate_cache: dict[int, float] = {}
         self._no_aug = np.zeros((Idx.N, 1))  # the kernel's P_ca without augmented states
-        self._slices: dict[str, slice] | None = None  # aug_slice's, by block name
-        self._rot_starts: tuple[np.ndarray, int] | None = None  # rotation_starts', and len(aug) then
+        self._layout: tuple[dict[str, slice], np.ndarray] | None = None  # the blocks' slices and rotation starts
 
     # ------------------------------------------------------------ augmented states
 
@@ -149,10 +148,15 @@ class Eskf:
 
     def aug_slice(self, name: str) -> slice:
         """The columns of block ``name`` in the error state (KeyError when it is none)."""
-        slices = self._slices
-        if slices is None or len(slices) != len(self.aug):  # rebuilt after a block is added or dropped
-            slices = self._slices = {b.name: slice(b.start, b.start + b.size) for b in self.aug}
-        return slices[name]
+        return self._block_layout()[0][name]
+
+    def _block_layout(self) -> tuple[dict[str, slice], np.ndarray]:
+        """Each block's slice by name and the rotation errors' first indices (the core's dtheta, each
+        "rot" block), rebuilt after a block is added or dropped."""
+        if self._layout is None or len(self._layout[0]) != len(self.aug):
+            rot = (Idx.theta.start,) + tuple(b.start for b in self.aug if b.kind == "rot")
+            self._layout = ({b.name: slice(b.start, b.start + b.size) for b in self.aug}, np.array(rot, dtype=np.int64))
+        return self._layout
 
     def add_block(self, name: str, kind: str, value: np.ndarray, J: np.ndarray, P_own: np.ndarray, process: Process) -> None:
         """Append a block ``e = J dx + w`` (``w`` independent, covariance ``P_own``) to the error
@@ -163,7 +167,7 @@ class Eskf:
         self.P = clone_covariance(self.P, J, P_own)
         self.aug.append(block)
         self.aug_x[name] = value
-        self._slices = self._rot_starts = None
+        self._layout = None
 
     def set_markov_frame(self, name: str, M: np.ndarray) -> None:
         """The Gauss-Markov block ``name`` is driven along the axes of ``M`` from now on (its noise
@@ -192,11 +196,11 @@ class Eskf:
         """Marginalize every augmented state out (a new VO map: docs/design.md 7)."""
         self.P = drop_blocks(self.P)
         self.aug, self.aug_x = [], {}
-        self._slices = self._rot_starts = None
+        self._layout = None
 
     def _advance_blocks(self, P: np.ndarray, travel: Travel) -> np.ndarray:
         P, values = advance_blocks(self.aug, self.aug_x, P, travel, compiled=not self.reference_update,
-                                   in_place=not self.reference_update)
+                                   in_place=True)  # P: a fresh copy on both paths (with_core_blocks, core_step)
         self.aug_x.update(values)
         return P
 
@@ -351,7 +355,4 @@ class Eskf:
 
     def rotation_starts(self) -> np.ndarray:
         """The first index of every rotation error: the core's dtheta and each "rot" block."""
-        if self._rot_starts is None or self._rot_starts[1] != len(self.aug):  # rebuilt as aug_slice's
-            key = tuple(b.start for b in self.aug if b.kind == "rot")
-            self._rot_starts = (np.array((Idx.theta.start,) + key, dtype=np.int64), len(self.aug))
-        return self._rot_starts[0]
+        return self._block_layout()[1]

@@ -18,7 +18,7 @@ from ..config import Config
 from ..dataset import Dataset
 from ..errors import InputError
 from ..pipeline import start_estimator, within_sensor_range
-from .estimator import OnlineEstimator
+from .estimator import OnlineEstimator, OnlineState
 
 MEASUREMENTS = ("range", "vo", "mag")
 _CODE = {"imu": 0, "range": 1, "vo": 2, "mag": 3}  # ties of arrival: the IMU first, as the batch loop
@@ -97,23 +97,29 @@ def arrival_order(ds: Dataset, t_from_s: float, delays: dict[str, Delay] | None 
     return t[order], code[order], row[order]
 
 
+def push_sample(online: OnlineEstimator, ds: Dataset, code: int, row: int) -> OnlineState | None:
+    """Row ``row`` of the stream ``code`` of :func:`arrival_order` pushed into ``online``; the
+    output when it is an IMU sample that gave one."""
+    if code == 0:
+        return online.push_imu(ds.imu.t_s[row], ds.imu.gyro_rad_s[row], ds.imu.acc_m_s2[row])
+    if code == 1:
+        online.push_range(ds.range.t_s[row], ds.range.range_m[row])
+    elif code == 2:
+        online.push_vo(ds.vo.t_s[row], ds.vo.p_VC[row], ds.vo.q_VC[row], int(ds.vo.segment[row]))
+    else:
+        online.push_mag(ds.mag.t_s[row], ds.mag.field_B[row])
+    return None
+
+
 def feed(online: OnlineEstimator, ds: Dataset, delays: dict[str, Delay] | None = None, seed: int = 0) -> OnlineRun:
     """Push ``ds`` after the estimator's start into ``online`` in arrival order; one output per IMU
     sample, as it was emitted. The measurements still waiting at the end are counted ``unused``."""
     _, code, row = arrival_order(ds, online.t_s, delays, seed)
-    imu, rng_, vo, mag = ds.imu, ds.range, ds.vo, ds.mag
     out = []
     for c, i in zip(code.tolist(), row.tolist()):
-        if c == 0:
-            s = online.push_imu(imu.t_s[i], imu.gyro_rad_s[i], imu.acc_m_s2[i])
-            if s is not None:
-                out.append(s)
-        elif c == 1:
-            online.push_range(rng_.t_s[i], rng_.range_m[i])
-        elif c == 2:
-            online.push_vo(vo.t_s[i], vo.p_VC[i], vo.q_VC[i], int(vo.segment[i]))
-        else:
-            online.push_mag(mag.t_s[i], mag.field_B[i])
+        s = push_sample(online, ds, c, i)
+        if s is not None:
+            out.append(s)
     counts = online.finish()
     cols = {name: np.array([getattr(s, name) for s in out]).reshape(len(out), -1)
             for name in ("p_WB", "q_WB", "v_WB", "b_a", "b_g", "sigma")}
